@@ -9,7 +9,6 @@ solve only on the frames it inspects.  Readout order per layer:
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from cfsgen.config import Bending, Discretisation, Inflation, TwistBend, TwistElongate
 from cfsgen.pipeline.coupling import FrameCapacitance
@@ -84,11 +83,6 @@ def _twist_bend_behaviour(family):
     assert flipped >= 3, flipped
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the air map of the capacitance solver inverts near the tip beyond ~80 deg of twist "
-    "(frame 12 of the paper's 6.846 deg/frame); see issue 6",
-)
 def test_twist_bend_paper_example_twist_smaller_and_slopes_flip_after_frame_13():
     """Twisting shears the electrodes along the body much less than bending stretches them.
 

@@ -409,7 +409,9 @@ def test_deformed_outer_condition_matches_reference_at_rest(arm_solver):
     """
     s = arm_solver.system
     d = s.robin_data(arm_solver.grid.mesh.p)
-    assert np.abs(d - s.robin).max() <= 1e-3 * np.abs(s.robin).max()
+    ref = s._robin_data()  # the solver itself never needs skfem's reference assembly
+    assert np.abs(ref).max() > 0
+    assert np.abs(d - ref).max() <= 1e-3 * np.abs(ref).max()
 
 
 def test_actuator_deformed_chamber_map():

@@ -66,7 +66,12 @@ class AirMapSettings:
     fade : offset over which the body's non-rigid surface motion fades out.
     curvature_margin : the air at transverse distance rho turns with at most
         ``curvature_margin / (kappa rho)`` of the sections' rotation, kappa the
-        largest curvature of the slices' rotation along the body (1/m).
+        largest bending curvature of the slices' rotation along the body (1/m).
+    twist_margin : the same limit for the twist rate (rotation rate about the
+        sections' own axis).  Measured on the arm (coarse level): 0.7 for both
+        (one limit on the total rate) inverts the air beyond the tip at
+        frame 12 of the paper's twist_bend; 0.5 for both inverts it at frame 40
+        of the paper's bending; 0.7 / 0.5 passes both.
     min_j : smallest acceptable det F of an air cell (below it: error).
 
     """
@@ -75,6 +80,7 @@ class AirMapSettings:
     transition: float = 20.0
     fade: float = 0.05
     curvature_margin: float = 0.7
+    twist_margin: float = 0.5
     min_j: float = 0.02
 
 
@@ -252,8 +258,21 @@ class AirMap:
         om = matrix_to_rotvec(np.einsum("ji,mjk->mik", Rg, R))  # log(Rg^T R_m)
         zs = self.zs
         # curvature of the slices' rotation along the body, per slice interval
-        kap = np.linalg.norm(np.diff(om, axis=0), axis=1) / np.diff(zs) if zs.size > 1 else np.zeros(1)
+        # split the rate into bending (about an axis across the section) and
+        # twist (about the section's own axis): they fold the air differently
+        # and get their own limits below
+        if zs.size > 1:
+            dom = np.diff(om, axis=0)
+            Rrel = np.einsum("ji,mjk->mik", Rg, R)
+            axis = 0.5 * (Rrel[:-1, :, 2] + Rrel[1:, :, 2])
+            axis /= np.linalg.norm(axis, axis=1)[:, None]
+            twist = (dom * axis).sum(axis=1)
+            kap = np.linalg.norm(dom - twist[:, None] * axis, axis=1) / np.diff(zs)
+            tau = np.abs(twist) / np.diff(zs)
+        else:
+            kap = tau = np.zeros(1)
         self.last_kappa = float(kap.max())
+        self.last_tau = float(tau.max())
         # each air node follows the slice at its own height zeta (clamped to
         # the body), interpolated between grid slices
         k, t = self.k_lo, self.t_lo
@@ -268,7 +287,8 @@ class AirMap:
         # kappa is global on purpose: a weight varying along z folds the air
         # (measured); a smooth minimum (p = 4) avoids a kink in r.
         kr = self.last_kappa * r / self.s.curvature_margin
-        gR = gT / (1.0 + kr**4) ** 0.25
+        tr = self.last_tau * r / self.s.twist_margin
+        gR = gT / (1.0 + kr**4 + tr**4) ** 0.25
         Rn = Rg[None] @ rotvec_to_matrix(gR[:, None] * om_n)  # (n_air, 3, 3)
         Tg_Xc = xg[:, None] + Rg @ (Xc_n - Xg[:, None])
         p = (1.0 - gT)[None] * Tg_Xc + gT[None] * xc_n

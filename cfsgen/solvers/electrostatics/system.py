@@ -51,8 +51,13 @@ class CondensedSystem:
     """
 
     def __init__(self, grid: EsGrid, outer: str = "robin"):
+        # the absorbing condition is assembled on the deformed outer quads
+        # every frame (below), so skip the reference assembly: skfem's facet
+        # basis cannot invert the very elongated outer quads of a grid graded
+        # towards the electrode edges
         self.__init_generic(
-            grid.mesh, grid.eps_r, grid.electrode_nodes, grid.outer_facets, grid.centre, outer
+            grid.mesh, grid.eps_r, grid.electrode_nodes, grid.outer_facets, grid.centre, outer,
+            reference_robin=False,
         )
         self.grid = grid
         # the outer boundary moves with the air map (which need not be rigid
@@ -134,7 +139,7 @@ class CondensedSystem:
         self._quads = None  # reference-assembled condition (rigid far field)
         return self
 
-    def __init_generic(self, mesh, eps_r, electrode_nodes, outer_facets, centre, outer):
+    def __init_generic(self, mesh, eps_r, electrode_nodes, outer_facets, centre, outer, reference_robin=True):
         self.mesh = mesh
         self.outer_facets = np.asarray(outer_facets if outer_facets is not None else [], dtype=np.int64)
         self.centre = np.zeros(3) if centre is None else np.asarray(centre, dtype=float)
@@ -183,7 +188,7 @@ class CondensedSystem:
         self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=nf))]).astype(np.int64)
         self.ukeys = ukeys
         self.eps = np.asarray(eps_r, dtype=float)
-        use_robin = outer == "robin" and self.outer_facets.size > 0
+        use_robin = outer == "robin" and self.outer_facets.size > 0 and reference_robin
         self.robin = self._robin_data() if use_robin else np.zeros(ukeys.size)
 
     @property
