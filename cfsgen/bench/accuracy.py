@@ -112,6 +112,10 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("coarse", 
         c = np.array(r["calibrated"])
         r["err_raw"] = float(np.max(np.abs(C - refC) / np.abs(refC)))
         r["err_calibrated"] = float(np.max(np.abs(c - refc) / np.maximum(span, 1e-300)))
+        # the same error against the largest readout range: readouts that
+        # hardly move (opposite pairs in bending, range ~1e-3 of C) dominate
+        # the per-readout figure above
+        r["err_calibrated_of_largest_range"] = float(np.max(np.abs(c - refc)) / np.max(span))
         r["err_rest"] = float(np.max(np.abs(np.array(r["C_rest_pF"]) - np.array(es_rows[-1]["C_rest_pF"])) / np.array(es_rows[-1]["C_rest_pF"])))
     for r in mech_rows:
         r.pop("_recs")
@@ -138,13 +142,14 @@ def format_table(res: dict) -> str:
     out = [f"scene {res['scene']}, frames {res['frames']}", "", f"| mechanics level | dofs | ms/frame | Newton | err {q} | peak RSS (MB) |", "|---|---|---|---|---|---|"]
     for r in res["mechanics"]:
         out.append(f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.1f} | {r['newton_mean']:.2f} | {100 * r['err_tip']:.3f} % | {r['maxrss_MB']:.0f} |")
-    out += ["", "| electrostatics level | dofs | ms/frame | assembly / factorisation / solves (ms) | err raw C | err calibrated (of range) | err C_rest | peak RSS (MB) |", "|---|---|---|---|---|---|---|---|"]
+    out += ["", "| electrostatics level | dofs | ms/frame | assembly / factorisation / solves (ms) | err raw C | err calibrated (of range) | (of largest range) | err C_rest | peak RSS (MB) |", "|---|---|---|---|---|---|---|---|---|"]
     for r in res["electrostatics"]:
         t = r["timings_ms"]
         parts = " / ".join(f"{t.get(k, float('nan')):.0f}" for k in ("assembly", "factorisation", "solves"))
         out.append(
             f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.0f} | {parts} | {100 * r['err_raw']:.2f} % | "
-            f"{100 * r['err_calibrated']:.2f} % | {100 * r['err_rest']:.2f} % | {r['maxrss_MB']:.0f} |"
+            f"{100 * r['err_calibrated']:.2f} % | {100 * r.get('err_calibrated_of_largest_range', float('nan')):.2f} % | "
+            f"{100 * r['err_rest']:.2f} % | {r['maxrss_MB']:.0f} |"
         )
     c = res["chosen"]
     out += ["", f"fastest within targets {res['targets']}: mechanics level {c['mechanics_level']}, electrostatics level {c['electrostatics_level']}"]

@@ -24,7 +24,7 @@ import numpy as np
 
 from cfsgen.scenes import actuator, arm
 from cfsgen.solvers.electrostatics import AirMapInvertedError, CapacitanceSolver
-from cfsgen.solvers.electrostatics.levels import resolve_level
+from cfsgen.solvers.electrostatics.levels import graded_level, resolve_level
 from cfsgen.solvers.electrostatics.standin import bend
 
 log = logging.getLogger(__name__)
@@ -32,10 +32,12 @@ log = logging.getLogger(__name__)
 PAIR_LABELS = ["(1,2)", "(1,3)", "(1,4)", "(2,3)", "(2,4)", "(3,4)"]
 
 
-def _rest_table(scene, names: list[str]) -> dict:
+def _rest_table(scene, names: list) -> dict:
+    """Rest readouts per level (names or :class:`EsLevel` objects), keyed by level name."""
     out = {}
     for name in names:
         lev = resolve_level(scene, name)
+        name = lev.name
         t0 = time.perf_counter()
         S = CapacitanceSolver(scene, lev)
         setup = time.perf_counter() - t0
@@ -64,9 +66,38 @@ def _extrapolate(table: dict, names: list[str]) -> tuple[np.ndarray, np.ndarray]
     r = hs[0] / hs[1]
     with np.errstate(divide="ignore", invalid="ignore"):
         p = np.log(np.abs(d1 / d2)) / np.log(r)
-    p = np.where(np.isfinite(p), np.clip(p, 0.5, 3.0), 1.0)
+    # no silent floor on the order: a pre-asymptotic sequence must show as such
+    p = np.where(np.isfinite(p), np.clip(p, 0.05, 3.0), 1.0)
     Cinf = C[2] - d2 / ((hs[1] / hs[2]) ** p - 1.0)
     return Cinf, p
+
+
+def _graded(scene, hs: list[float], finest_uniform: dict) -> dict:
+    """Rest readouts on graded reference levels, against the finest uniform level.
+
+    The graded levels resolve every edge singularity down to 0.1 mm whatever
+    the base cell size, so their sequence in h isolates the error of the
+    smooth part of the field; with the uniform levels (which approach from
+    above too) they bracket where the open-space value can lie.
+    """
+    levs = [graded_level(h) for h in hs]
+    tab = _rest_table(scene, levs)
+    names = [lev.name for lev in levs]
+    Cu = np.array(finest_uniform["C_pF"])
+    print("\n  graded reference levels (0.1 mm at every edge), pF:")
+    print("  readout  " + "  ".join(f"{n:>14s}" for n in names) + "   finest uniform")
+    for k, (layer, i, j) in enumerate(scene.readout_pairs()):
+        if layer != 1 and layer != 2:
+            continue
+        vals = "  ".join(f"{tab[n]['C_pF'][k]:14.4f}" for n in names)
+        print(f"  L{layer} ({i:2d},{j:2d}) {vals}   {Cu[k]:9.4f}")
+    seq = np.array([tab[n]["C_pF"] for n in names])
+    decreasing = bool(np.all(np.diff(seq, axis=0) <= 0))
+    low = np.minimum(seq[-1], Cu)
+    print(f"  graded sequence decreases under refinement for every readout: {decreasing}")
+    print("  if the values keep decreasing, the open-space values lie below the smallest computed "
+          f"(pF): adjacent L1 {low[0]:.4f}, opposite L1 {low[1]:.4f}")
+    return {"levels": tab, "decreasing": decreasing, "smallest_computed_pF": low.tolist()}
 
 
 def _truncation(scene, name: str, base: np.ndarray) -> list[dict]:
@@ -140,6 +171,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--levels", default="coarse,medium,fine,finest", help="arm levels, coarse to fine")
     ap.add_argument("--actuator-levels", default="coarse,medium,fine")
     ap.add_argument("--quick", action="store_true", help="skip the truncation study")
+    ap.add_argument("--graded", default="", help="also the arm on geometrically graded reference levels "
+                    "with these base cell sizes (mm), e.g. 20,16,12.5 (about 0.5 M dofs each)")
     args = ap.parse_args(argv)
     res: dict = {"load_average_start": list(os.getloadavg())}
     print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
@@ -158,6 +191,9 @@ def main(argv: list[str] | None = None) -> dict:
         print("  max |C/C_inf - 1|: " + ", ".join(f"{n} {100 * e:.2f} %" for n, e in errs.items()))
         ok = [n for n in names if errs[n] <= 0.01]
         print(f"  coarsest level within 1 % of C_inf: {ok[0] if ok else 'none of these'}")
+        if p is not None and np.min(p) < 1.0:
+            print(f"  observed order {np.min(p):.2f} < 1 (the energy rate of an r^1/2 edge singularity): "
+                  "pre-asymptotic, so C_inf is NOT a reliable open-space value")
         sym = _symmetry(np.array(tab[names[-1]]["C_pF"]), n_layers) if scene.name == "arm" else None
         if sym:
             print(f"  symmetric pairs: adjacent spread {sym['adjacent_pairs_max_rel_spread']:.1e}, "
@@ -166,6 +202,8 @@ def main(argv: list[str] | None = None) -> dict:
                 f"L{k + 1}: adj {100 * row[0]:+.2f} % opp {100 * row[1]:+.2f} %" for k, row in enumerate(sym["layer_rel_to_layer1"])))
         entry = {"levels": tab, "C_inf_pF": Cinf.tolist(), "observed_order": None if p is None else p.tolist(),
                  "max_rel_error": errs, "within_1pct": ok, "symmetry": sym}
+        if scene.name == "arm" and args.graded:
+            entry["graded"] = _graded(scene, [float(v) * 1e-3 for v in args.graded.split(",")], tab[names[-1]])
         if not args.quick:
             print(f"\n  truncation at level {names[0]} (relative to its own outer = 6 m Robin)", flush=True)
             lev0 = resolve_level(scene, names[0])

@@ -68,10 +68,14 @@ class AirMapSettings:
         ``curvature_margin / (kappa rho)`` of the sections' rotation, kappa the
         largest bending curvature of the slices' rotation along the body (1/m).
     twist_margin : the same limit for the twist rate (rotation rate about the
-        sections' own axis).  Measured on the arm (coarse level): 0.7 for both
-        (one limit on the total rate) inverts the air beyond the tip at
-        frame 12 of the paper's twist_bend; 0.5 for both inverts it at frame 40
-        of the paper's bending; 0.7 / 0.5 passes both.
+        sections' own axis).  Measured on the arm's paper examples (all 40
+        frames of bending, twist_bend, twist_elongate): one limit of 0.7 on
+        the total rate inverts the air beyond the tip at frame 12 of
+        twist_bend (coarse level); one of 0.5 inverts it at frame 40 of
+        bending; 0.7 / 0.5 passes at the coarse level (min det F 0.029) but
+        not at the "fast" and "draft" levels (frames 13-25 of twist_bend);
+        0.7 / 0.35 passes at fast, draft, coarse and medium (smallest min
+        det F 0.028, draft, twist_bend frame 13).
     min_j : smallest acceptable det F of an air cell (below it: error).
 
     """
@@ -80,7 +84,7 @@ class AirMapSettings:
     transition: float = 20.0
     fade: float = 0.05
     curvature_margin: float = 0.7
-    twist_margin: float = 0.5
+    twist_margin: float = 0.35
     min_j: float = 0.02
 
 

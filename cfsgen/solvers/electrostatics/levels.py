@@ -29,15 +29,25 @@ from cfsgen.config import Scene
 from cfsgen.solvers.electrostatics.airmap import AirMapSettings
 from cfsgen.solvers.electrostatics.grid import GridSettings
 
-__all__ = ["EsLevel", "resolve_level", "LEVEL_NAMES", "level_for_h"]
+__all__ = ["EsLevel", "resolve_level", "LEVEL_NAMES", "level_for_h", "graded_level", "geometric_offsets"]
 
 # h (m) of the arm's levels.  "default" is "coarse": the 10 mm level measured
 # no closer to the converged values than 12.5 mm (python -m
 # cfsgen.bench.capacitance), so the cheaper one is the default.
-_ARM_H = {"draft": 0.02, "coarse": 0.0125, "default": 0.0125, "medium": 0.007, "fine": 0.005, "finest": 0.0035}
+_ARM_H = {"draft": 0.02, "coarse": 0.0125, "default": 0.0125, "medium": 0.007, "fine": 0.005, "finest": 0.0035, "fast": 0.02}
 # the actuator is ~5x smaller: its h (m), walls of 3 mm get cells <= h_wall
-_CHAMBER_H = {"draft": 0.006, "coarse": 0.004, "default": 0.004, "medium": 0.003, "fine": 0.002, "finest": 0.0015}
-LEVEL_NAMES = tuple(_ARM_H)
+_CHAMBER_H = {"draft": 0.006, "coarse": 0.004, "default": 0.004, "medium": 0.003, "fine": 0.002, "finest": 0.0015, "fast": 0.006}
+LEVEL_NAMES = tuple(_ARM_H)  # "fast" last: integer levels keep their meaning
+# "fast": the draft cell size with one grading line per edge and faster
+# growing air shells, for exploring parameters quickly (arm: 28k instead of
+# 84k dofs, about 0.3 s per frame).  Measured on the paper's bending example
+# against "fine" (python -m cfsgen.bench.accuracy): calibrated readouts within
+# 1.6 % of the largest readout range, raw readouts 10 % high.
+_LEAN = {"fast"}
+
+
+def _lean_overrides(h: float) -> dict:
+    return {"edge_refine": (0.3 * h,), "corner_refine": (0.15 * h,), "first_air": 0.2 * h}
 
 
 @dataclass(frozen=True)
@@ -78,6 +88,29 @@ def level_for_h(h: float, name: str = "custom", chamber: bool = False, **grid_ov
     return EsLevel(name=name, grid=g, air=air)
 
 
+def geometric_offsets(h: float, smallest: float = 1e-4, ratio: float = 0.35) -> tuple[float, ...]:
+    """Offsets (m) ``smallest, smallest / ratio, ...`` below ``0.6 h``: geometric grading."""
+    out, d = [], smallest
+    while d < 0.6 * h:
+        out.append(d)
+        d /= ratio
+    return tuple(out)
+
+
+def graded_level(h: float, smallest: float = 1e-4, ratio: float = 0.35, name: str | None = None) -> EsLevel:
+    """A reference level of the arm family graded geometrically to ``smallest`` (m).
+
+    Grid lines at ``smallest * ratio^-k`` from every electrode edge (both
+    sides), inside every box edge, and the first air shell ``smallest``
+    thick, for any base cell size ``h``: the singular parts of the field
+    are then resolved independently of ``h``.  Expensive (about 0.5 M dofs
+    at h = 12.5 mm, a minute per solve); for measuring the open-space values
+    (``python -m cfsgen.bench.capacitance --graded``), not for episodes.
+    """
+    g = geometric_offsets(h, smallest, ratio)
+    return level_for_h(h, name=name or f"graded-{h * 1e3:g}mm", edge_refine=g, corner_refine=g, first_air=smallest)
+
+
 def resolve_level(scene: Scene, level: str | int | EsLevel) -> EsLevel:
     """The :class:`EsLevel` for a name, an index into :data:`LEVEL_NAMES` or a level."""
     if isinstance(level, EsLevel):
@@ -88,4 +121,6 @@ def resolve_level(scene: Scene, level: str | int | EsLevel) -> EsLevel:
     table = _CHAMBER_H if chamber else _ARM_H
     if level not in table:
         raise ValueError(f"unknown level {level!r}; known: {list(table)}")
-    return level_for_h(table[level], name=level, chamber=chamber)
+    h = table[level]
+    extra = _lean_overrides(h) if level in _LEAN else {}
+    return level_for_h(h, name=level, chamber=chamber, **extra)
