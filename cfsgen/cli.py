@@ -286,3 +286,12 @@ def bench_throughput(ctx: typer.Context) -> None:
 
     sys.argv = ["cfs-bench throughput", *ctx.args]
     throughput.main()
+
+
+@bench_app.command("airmap", context_settings=_PASS_THROUGH)
+def bench_airmap(ctx: typer.Context) -> None:
+    """Smallest air det F of the capacitance solver's air map on the arm's paper episodes, per level."""
+    from cfsgen.bench import airmap
+
+    sys.argv = ["cfs-bench airmap", *ctx.args]
+    airmap.main()

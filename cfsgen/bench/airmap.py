@@ -1,0 +1,84 @@
+"""Validity of the capacitance solver's air map on the paper's arm episodes.
+
+    python -m cfsgen.bench.airmap [--levels fast,draft,coarse,medium] [--json out.json]
+    cfs-bench airmap ...
+
+For every level and every paper example of the arm (``bending``,
+``twist_bend``, ``twist_elongate``; SCENES.md), the mechanics runs all 40
+frames and the air map of each frame is built and assembled (no linear
+solve): the table gives the smallest det F over the air cells, the frame
+where it occurs, and the frames whose air falls below the level's threshold
+``min_j`` (there the capacitance solver raises :class:`AirMapInvertedError`
+instead of returning a number).  Cheap: seconds to a minute per level.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import numpy as np
+
+from cfsgen.config import Bending, TwistBend, TwistElongate
+from cfsgen.scenes import arm
+from cfsgen.solvers.electrostatics import CapacitanceSolver
+from cfsgen.solvers.mechanics import Mechanics
+
+FAMILIES = {"bending": Bending(), "twist_bend": TwistBend(), "twist_elongate": TwistElongate()}
+
+
+def run(levels: list[str]) -> dict:
+    """Smallest air det F per frame, per level and family."""
+    scene = arm()
+    mech = Mechanics(scene)
+    displacements = {
+        name: [mech.displacement_function(rec.u) for rec in mech.episode(fam) if rec.frame > 0]
+        for name, fam in FAMILIES.items()
+    }
+    out: dict = {"scene": scene.name, "levels": {}}
+    for level in levels:
+        solver = CapacitanceSolver(scene, level)
+        air = solver.grid.is_air
+        row = {"dofs": solver.dofs, "min_j": solver.level.air.min_j}
+        for name, disps in displacements.items():
+            j = np.array([solver.system.assemble(solver.positions(d)).jmin[air].min() for d in disps])
+            row[name] = {
+                "min_det_F": float(j.min()),
+                "at_frame": int(j.argmin()) + 1,
+                "frames_below_threshold": (np.nonzero(j <= solver.level.air.min_j)[0] + 1).tolist(),
+                "per_frame": j.tolist(),
+            }
+        out["levels"][level] = row
+        del solver
+    return out
+
+
+def format_table(res: dict) -> str:
+    lines = ["| level | dofs | " + " | ".join(f"{f}: min det F (frame)" for f in FAMILIES) + " | frames below threshold |",
+             "|---|---|" + "---|" * len(FAMILIES) + "---|"]
+    for level, row in res["levels"].items():
+        cells = " | ".join(f"{row[f]['min_det_F']:.3f} ({row[f]['at_frame']})" for f in FAMILIES)
+        bad = "; ".join(f"{f}: {row[f]['frames_below_threshold']}" for f in FAMILIES if row[f]["frames_below_threshold"])
+        lines.append(f"| {level} | {row['dofs']} | {cells} | {bad or 'none'} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--levels", default="fast,draft,coarse,medium")
+    ap.add_argument("--json", default=None, help="write the results to this JSON file")
+    args = ap.parse_args(argv)
+    res = run(args.levels.split(","))
+    res["cpu_count"] = os.cpu_count()
+    print(format_table(res))
+    if args.json:
+        from cfsgen.io import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(res, indent=1))
+        print(f"wrote {args.json}")
+    return res
+
+
+if __name__ == "__main__":
+    main()
