@@ -205,6 +205,15 @@ class Discretisation(_Frozen):
     cells_xy: int | None = Field(None, ge=1)
     cells_z: int | None = Field(None, ge=1)
     quadrature_order: int = Field(5, ge=3, le=9, description="exact polynomial degree")
+    # Our choice, measured: see cfsgen/solvers/mechanics.py (Mechanics) for the
+    # numbers.  Only laws with an isochoric/volumetric split (Ogden) are
+    # affected; SVK and neo-Hookean are always integrated at quadrature_order.
+    selective_reduced_integration: bool = Field(
+        True,
+        strict=True,
+        description="integrate the volumetric energy bulk/2 (J-1)^2 of split laws at 2x2x2 Gauss "
+        "(the rest at quadrature_order): removes volumetric locking of nearly incompressible laws",
+    )
 
 
 # ------------------------------------------------------------ episode families

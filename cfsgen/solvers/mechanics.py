@@ -22,24 +22,81 @@ import logging
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Callable, Iterator
+from typing import Callable, Iterator, NamedTuple
 
 import numpy as np
+from skfem import MeshHex
 
-from cfsgen.config import Discretisation, Scene
-from cfsgen.solvers.fem import CSRPattern, FacetField, csr_pattern, facet_field, reference_field
+from cfsgen.config import Discretisation, Material, Scene
+from cfsgen.solvers.fem import CSRPattern, FacetField, ReferenceField, csr_pattern, facet_field, reference_field
 from cfsgen.solvers.kernels import element_forces, pressure_forces, scatter_matrix, scatter_vector
 from cfsgen.solvers.linear import default_factorizer
 from cfsgen.solvers.loads import LoadState, load_program
-from cfsgen.solvers.materials import material_law
+from cfsgen.solvers.materials import material_law, volumetric_split
 from cfsgen.solvers.mesh import BodyMesh, body_mesh
 from cfsgen.solvers.newton import Evaluation, newton
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Mechanics", "FrameResult", "Constraints"]
+__all__ = ["Mechanics", "FrameResult", "Constraints", "QuadratureTerm", "integration_terms", "internal_forces"]
 
 GRAVITY = 9.81  # m/s^2, along -z
+# Exact degree of the reduced rule of selective reduced integration: 2x2x2
+# Gauss, 8 volumetric constraints per 27-node cell instead of 27 (on
+# parallelepiped cells, by the Malkus-Hughes equivalence, the mixed element
+# with a discontinuous trilinear pressure).  It still integrates grad N dV
+# exactly on trilinear cells, so the patch test holds (cfsgen/tests/test_sri.py).
+REDUCED_QUADRATURE_ORDER = 3
+
+
+class QuadratureTerm(NamedTuple):
+    """One part of the stored energy: a point law integrated with one quadrature rule."""
+
+    field: ReferenceField
+    kernel: Callable
+    params: np.ndarray
+
+
+def integration_terms(mesh: MeshHex, material: Material, quadrature_order: int = 5, sri: bool = True) -> list[QuadratureTerm]:
+    """The energy parts of ``material`` on ``mesh`` and the rule each is integrated with.
+
+    Without a split (or with ``sri`` False): one term, the whole law at the
+    rule of exact degree ``quadrature_order``.  With selective reduced
+    integration of a split law: the isochoric part at that rule and the
+    volumetric part at 2x2x2 Gauss.  The first term's field is the full-rule
+    field.  Both fields are reference-geometry data, computed here once.
+    """
+    full = reference_field(mesh, intorder=quadrature_order)
+    split = volumetric_split(material) if sri else None
+    if split is None:
+        law = material_law(material)
+        return [QuadratureTerm(full, law.kernel, law.params)]
+    reduced = reference_field(mesh, intorder=REDUCED_QUADRATURE_ORDER)
+    if not np.array_equal(reduced.conn, full.conn):  # both must scatter through one pattern
+        raise RuntimeError("full and reduced quadrature fields number their dofs differently")
+    iso, vol = split
+    return [QuadratureTerm(full, iso.kernel, iso.params), QuadratureTerm(reduced, vol.kernel, vol.params)]
+
+
+def internal_forces(u: np.ndarray, terms: list[QuadratureTerm], tangent: bool):
+    """Cell internal forces, tangents, energies and smallest det F, summed over ``terms``.
+
+    ``u`` is the displacement (n_dofs,), m.  Returns ``(re, Ke, energy, min_J)``
+    as :func:`cfsgen.solvers.kernels.element_forces` does (N, N/m, J, -): the
+    sums over the energy parts (each integrated with its own rule), so
+    residual and tangent are the exact first and second derivatives of the
+    summed discrete energy; min_J is the smallest det F over all point sets.
+    """
+    t0, *rest = terms
+    re, Ke, energy, min_J = element_forces(u, t0.field.conn, t0.field.dNdX, t0.field.w, t0.kernel, t0.params, tangent)
+    for t in rest:
+        re2, Ke2, energy2, min_J2 = element_forces(u, t.field.conn, t.field.dNdX, t.field.w, t.kernel, t.params, tangent)
+        re += re2
+        if tangent:
+            Ke += Ke2
+        energy += energy2
+        np.minimum(min_J, min_J2, out=min_J)
+    return re, Ke, energy, min_J
 
 
 @dataclass
@@ -97,6 +154,30 @@ class Mechanics:
     disc : override of ``scene.discretisation``.
     factorize : linear solver, ``factorize(A) -> solve`` (see :mod:`cfsgen.solvers.linear`);
         default Pardiso if available, else SuperLU.
+
+    Notes
+    -----
+    Selective reduced integration (SRI; ``disc.selective_reduced_integration``,
+    on by default, OUR choice).  For a law with an isochoric/volumetric split,
+    W = W_iso + bulk/2 (J - 1)^2 (Ogden), the isochoric part is integrated at
+    the full rule (``quadrature_order``, 3x3x3 Gauss) and the volumetric part
+    at 2x2x2 Gauss: two calls of the same element kernel on two quadrature
+    sets, summed.  Energy, residual and tangent are those of one discrete
+    energy (the sum of both quadratures), so Newton and its line search see a
+    consistent potential.  Why: with nu = 0.49 the fully integrated 27-node
+    hexahedron locks volumetrically.  Measured on the actuator's default
+    inflation, gauge pressure at frames 5 / 10 / 20 against 3 cells per wall
+    with SRI (level 2): full integration reads +19 / +21 / +25 % at level 0
+    (one cell through the 3 mm walls) and +7.4 / +8.1 / +9.8 % at level 1;
+    SRI +6.1 / +6.4 / +7.8 % at level 0 and +1.1 / +1.1 / +1.4 % at level 1.
+    What SRI leaves at level 0 is that mesh's ordinary error, not locking: with
+    nu = 0.3, where nothing locks, level 0 also reads 6-9 % over level 1.  A
+    nu = 0.49 cantilever on the arm's default mesh: 5.8 % -> 0.76 % tip error
+    (cfsgen/tests/test_sri.py).  Cost: one more kernel pass over 8 points per
+    cell (the sparse factorisation dominates a frame) and one more numba
+    specialisation of the kernel to compile per process (about 4.5 s).
+    SVK and the compressible neo-Hookean law have no such split and are
+    always fully integrated (see :func:`cfsgen.solvers.materials.volumetric_split`).
     """
 
     def __init__(self, scene: Scene, disc: Discretisation | None = None, factorize=None):
@@ -105,8 +186,11 @@ class Mechanics:
         self.factorize = factorize or default_factorizer()
         self.body: BodyMesh = body_mesh(scene, self.disc)
         q = self.disc.quadrature_order
-        self.field = reference_field(self.body.mesh, intorder=q)
+        # the whole law, for point evaluations; cell forces go through self._terms
         self.law, self.law_numpy, self.params = material_law(scene.material)
+        self._terms = integration_terms(self.body.mesh, scene.material, q, self.disc.selective_reduced_integration)
+        self.field = self._terms[0].field
+        self.field_reduced: ReferenceField | None = self._terms[1].field if len(self._terms) > 1 else None
         self.tip = facet_field(self.body.mesh, self.body.boundaries["tip"], intorder=q)
         self.chamber: FacetField | None = (
             facet_field(self.body.mesh, self.body.boundaries["chamber"], intorder=q)
@@ -137,6 +221,18 @@ class Mechanics:
     @property
     def n_dofs(self) -> int:
         return self.field.n_dofs
+
+    @property
+    def selective_reduced_integration(self) -> bool:
+        """Whether the volumetric energy is integrated at the reduced rule (see the class notes)."""
+        return self.field_reduced is not None
+
+    def internal_forces(self, u: np.ndarray, tangent: bool):
+        """Cell internal forces, tangents, energies and smallest det F at displacement ``u`` (m).
+
+        See :func:`internal_forces` (with or without selective reduced integration).
+        """
+        return internal_forces(u, self._terms, tangent)
 
     def constraints(self, kind: str) -> Constraints:
         """Dof elimination for ``kind`` in {"clamp", "plate_free", "plate_fixed"} (cached)."""
@@ -231,7 +327,7 @@ class Mechanics:
         def evaluate(q: np.ndarray, tangent: bool) -> Evaluation:
             u = g_fixed.copy()
             u[m] += q[mapped]
-            re, Ke, energy, min_J = element_forces(u, fld.conn, fld.dNdX, fld.w, self.law, self.params, tangent)
+            re, Ke, energy, min_J = self.internal_forces(u, tangent)
             jmin = float(min_J.min())
             diag["min_J"] = jmin
             if not jmin > 0.0:
@@ -349,7 +445,7 @@ class Mechanics:
     def _record(self, t, q, load, cons, stats, keep_u, elapsed=0.0) -> FrameResult:
         u = self.displacement(q, load, cons)
         fld = self.field
-        re, _, _, min_J = element_forces(u, fld.conn, fld.dNdX, fld.w, self.law, self.params, False)
+        re, _, _, min_J = self.internal_forces(u, False)
         f_int = np.zeros(self.n_dofs)
         scatter_vector(re, self._edofs, f_int)
         f_int = f_int.reshape(-1, 3)

@@ -65,6 +65,26 @@ def test_builtin_scenes_are_valid_and_hash_stably():
     assert actuator().material.poisson_ratio == pytest.approx(0.49)
 
 
+def test_selective_reduced_integration_flag(tmp_path: Path):
+    """On by default (our choice, see cfsgen/solvers/mechanics.py), switchable
+    from a TOML file, part of the scene's hash (it changes the actuator's
+    results), and a strict bool: a 1 or "yes" is rejected naming the field."""
+    from cfsgen.config import Discretisation, config_hash
+
+    assert Discretisation().selective_reduced_integration is True
+    p = tmp_path / "full.toml"
+    p.write_text('base = "actuator"\n[discretisation]\nselective_reduced_integration = false\n')
+    sc = load_scene(p)
+    assert sc.discretisation.selective_reduced_integration is False
+    assert config_hash(sc) != config_hash(actuator())
+    for bad in (1, "yes", "full"):
+        data = actuator().model_dump(mode="json")
+        data["discretisation"]["selective_reduced_integration"] = bad
+        with pytest.raises(ConfigError) as err:
+            validate_scene(data, "test")
+        assert "discretisation.selective_reduced_integration" in str(err.value)
+
+
 def test_toml_override_of_a_builtin_scene(tmp_path: Path):
     p = tmp_path / "soft.toml"
     p.write_text('base = "arm"\n[material]\nmodel = "svk"\nE = 2.0e6\nnu = 0.3\n')

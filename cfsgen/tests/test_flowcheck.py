@@ -19,14 +19,16 @@ from cfsgen.solvers.flowcheck import GRAVITY, flow_check, shah_london_fre
 mm = 1e-3
 CHAMBER = actuator().geometry.chamber
 
-# Gauge pressures (Pa) of the default `actuator inflation`, mechanics level 0,
-# Dragon Skin 30 Ogden fit (cfsgen/scenes), as run on 2026-12-14 (frames 1..20).
+# Gauge pressures (Pa) of the default `actuator inflation`, mechanics level 0
+# with selective reduced integration (the default since it removes the ~10 %
+# volumetric-locking excess of full integration; cfsgen/solvers/mechanics.py),
+# Dragon Skin 30 Ogden fit (cfsgen/scenes), frames 1..20.
 # test_default_inflation_pressures_unchanged re-derives them with the solver.
 DEFAULT_PRESSURES = np.array([
-    14.37658141, 29.27558722, 44.79943123, 61.05819398, 78.17036794,
-    96.26391889, 115.47768085, 135.96309019, 157.88626539, 181.43044913,
-    206.79884083, 234.21785737, 263.94086176, 296.25239236, 331.4729041,
-    369.96399183, 412.13399422, 458.44376105, 509.4121875, 565.62085657,
+    12.93080696, 26.28543665, 40.14833855, 54.61027916, 69.76900443,
+    85.73017505, 102.60859692, 120.52976009, 139.6317025, 160.0672256,
+    182.00650465, 205.64015168, 231.18280328, 258.87731397, 288.99963934,
+    321.86448448, 357.83176616, 397.31387827, 440.78363839, 488.78259914,
 ])  # fmt: skip
 
 
@@ -125,26 +127,26 @@ def test_flow_skip_check_on_default_inflation_FAILS_at_every_frame():
 
     With Dragon Skin 30 (G = 169 kPa) the 3 mm-walled chamber still grows by
     ~2 % per frame (the admitted air, not the pressure, is prescribed, and the
-    flat walls are compliant in bending), so the gauge pressure is 14 Pa at
-    frame 1 and 566 Pa at frame 20, not the kPa that SCENES.md assumes.  The
+    flat walls are compliant in bending), so the gauge pressure is 13 Pa at
+    frame 1 and 489 Pa at frame 20, not the kPa that SCENES.md assumes.  The
     conservative bound (developed inlet profile, peak 2u: 1.28 Pa stagnation,
     0.03 Pa viscous, 1.57 Pa hydrostatic over 124 mm) is 2.9 Pa, so the ratio
-    runs from 0.20 (frame 1) to 5.1e-3 (frame 20): every frame FAILS 1e-3.
-    Flow terms alone (1.31 Pa): 0.091 .. 2.3e-3, also every frame.  Even the
+    runs from 0.22 (frame 1) to 5.9e-3 (frame 20): every frame FAILS 1e-3.
+    Flow terms alone (1.31 Pa): 0.10 .. 2.7e-3, also every frame.  Even the
     least conservative reading (plug profile, flow terms only, 0.353 Pa)
-    passes only frames 16-20.  Recorded as the truth; nothing is loosened.
+    passes only frames 17-20.  Recorded as the truth; nothing is loosened.
     """
     res = flow_check(Inflation(), CHAMBER, DEFAULT_PRESSURES)
     assert not res.passed.any()
     assert not res.flow_passed.any()
-    assert res.ratio[0] == pytest.approx(0.2006, rel=1e-3)
-    assert res.ratio[-1] == pytest.approx(5.099e-3, rel=1e-3)
-    assert res.flow_ratio[0] == pytest.approx(0.0912, rel=1e-3)
-    assert res.flow_ratio[-1] == pytest.approx(2.319e-3, rel=1e-3)
+    assert res.ratio[0] == pytest.approx(0.2230, rel=1e-3)
+    assert res.ratio[-1] == pytest.approx(5.900e-3, rel=1e-3)
+    assert res.flow_ratio[0] == pytest.approx(0.1014, rel=1e-3)
+    assert res.flow_ratio[-1] == pytest.approx(2.683e-3, rel=1e-3)
     # the gauge pressure the criterion would need is never reached
     assert DEFAULT_PRESSURES.max() < res.total / 1e-3
     plug = flow_check(Inflation(), CHAMBER, DEFAULT_PRESSURES, profile="plug")
-    assert (np.flatnonzero(plug.flow_passed) + 1).tolist() == [16, 17, 18, 19, 20]
+    assert (np.flatnonzero(plug.flow_passed) + 1).tolist() == [17, 18, 19, 20]
     assert not plug.passed.any()  # with the hydrostatic head, even the plug reading fails
 
 
