@@ -79,11 +79,15 @@ def level_for_h(h: float, name: str = "custom", chamber: bool = False, **grid_ov
     # cfsgen.bench.capacitance): a thin sleeve, a translation weight that
     # stays close to 1 over the whole air (the outer condition is assembled on
     # the deformed boundary every frame, so the far air need not be rigid),
-    # rotation limited by the curvature; valid to a 0.7 m tip deflection
+    # rotation limited by the curvature; valid to a 0.7 m tip deflection.
+    # Chamber scenes: the walls bulge outwards by up to ~1 cm, so the body's
+    # non-rigid surface motion fades out over 3 cm of air (measured on the
+    # paper's inflation, levels fast to medium: min air det F 0.55; a 1 cm
+    # fade inverted it from frame 15 once the walls stopped locking)
     air = (
         AirMapSettings(sleeve=0.05, transition=20.0, curvature_margin=0.7)
         if not chamber
-        else AirMapSettings(sleeve=0.01, transition=2.0, fade=0.01, curvature_margin=0.7)
+        else AirMapSettings(sleeve=0.01, transition=2.0, fade=0.03, curvature_margin=0.7)
     )
     return EsLevel(name=name, grid=g, air=air)
 
