@@ -148,14 +148,18 @@ def test_sri_tangent_matches_finite_difference_of_residual(terms, rng):
     assert np.abs(Ke[e] - Ke[e].T).max() <= 1e-12 * np.abs(Ke[e]).max()
 
 
-def test_sri_residual_is_gradient_of_energy(terms, rng):
+def test_sri_residual_is_gradient_of_energy(terms):
     """Newton's line search follows r . dx as the slope of the energy, so the
     SRI residual must be the gradient of the SRI energy (both quadratures).
 
     Directional central difference with h = 1e-5 along a direction of size
-    ~1e-3 m: truncation and rounding (eps |E| / h) are both ~1e-10 of the
-    slope here (measured); 1e-7 catches a residual of the wrong energy (the
-    fully integrated one differs in slope by 1.4 % here, checked below)."""
+    ~1e-3 m: truncation and rounding are ~1e-9 of the slope (measured over
+    8 seeds); the bound is 1e-7 of the slope plus 10x the rounding estimate
+    eps sum|E_e| / h (which covers a draw whose slope happens to be small),
+    and still catches a residual of the wrong energy (the fully integrated
+    one differs in slope by 1.4 % here, checked below).  Its own generator:
+    the session's shared one makes the draw depend on the test order."""
+    rng = np.random.default_rng(2)
     fld = terms[0].field
     u = _random_u(fld, rng)
     d = 1e-3 * rng.standard_normal(fld.n_dofs)
@@ -163,10 +167,11 @@ def test_sri_residual_is_gradient_of_energy(terms, rng):
     re, _, _, _ = internal_forces(u, terms, False)
     r = np.bincount(edofs, weights=re.ravel(), minlength=fld.n_dofs)
     h = 1e-5
-    Ep = internal_forces(u + h * d, terms, False)[2].sum()
-    Em = internal_forces(u - h * d, terms, False)[2].sum()
-    slope = (Ep - Em) / (2 * h)
-    assert slope == pytest.approx(r @ d, rel=1e-7)
+    Ep = internal_forces(u + h * d, terms, False)[2]
+    Em = internal_forces(u - h * d, terms, False)[2]
+    slope = (Ep.sum() - Em.sum()) / (2 * h)
+    rounding = np.finfo(float).eps * np.abs(Ep).sum() / h
+    assert abs(slope - r @ d) <= 1e-7 * abs(r @ d) + 10 * rounding, (slope, r @ d, rounding)
     # and the reduced rule really changes the discrete energy of a non-affine state
     full = integration_terms(_distorted_mesh(), OGDEN, sri=False)
     r_full = np.bincount(edofs, weights=internal_forces(u, full, False)[0].ravel(), minlength=fld.n_dofs)
