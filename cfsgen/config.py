@@ -196,8 +196,10 @@ class Discretisation(_Frozen):
     :func:`cfsgen.solvers.mesh.mechanics_cells`); the explicit cell counts,
     when given, override it.  ``electrostatics_level`` names the
     capacitance solver's preset (see :mod:`cfsgen.solvers.electrostatics.levels`).
-    Both defaults are the levels ``cfs-bench`` measured as the fastest within
-    the accuracy targets (our choice).
+    Both defaults are our choice.  The mechanics default (level 0) is the
+    fastest within the accuracy target (``cfs-bench mechanics``, 0.22 %); the
+    electrostatics default (``coarse``) is a compromise between time and error
+    that the accuracy table does not yet justify (BENCHMARKS.md).
     """
 
     level: int = Field(0, ge=0, le=5)

@@ -1,11 +1,11 @@
 """Validity of the capacitance solver's air map on the paper's arm episodes.
 
-    python -m cfsgen.bench.airmap [--levels fast,draft,coarse,medium] [--json out.json]
+    python -m cfsgen.bench.airmap [--scene arm|actuator] [--levels fast,draft,coarse,medium] [--json out.json]
     cfs-bench airmap ...
 
-For every level and every paper example of the arm (``bending``,
-``twist_bend``, ``twist_elongate``; SCENES.md), the mechanics runs all 40
-frames and the air map of each frame is built and assembled (no linear
+For every level and every paper example of the scene (arm: ``bending``,
+``twist_bend``, ``twist_elongate``; actuator: ``inflation``; SCENES.md), the
+mechanics runs all frames and the air map of each frame is built and assembled (no linear
 solve): the table gives the smallest det F over the air cells, the frame
 where it occurs, and the frames whose air falls below the level's threshold
 ``min_j`` (there the capacitance solver raises :class:`AirMapInvertedError`
@@ -20,21 +20,24 @@ import os
 
 import numpy as np
 
-from cfsgen.config import Bending, TwistBend, TwistElongate
-from cfsgen.scenes import arm
+from cfsgen.config import Bending, Inflation, TwistBend, TwistElongate
+from cfsgen.scenes import builtin_scene
 from cfsgen.solvers.electrostatics import CapacitanceSolver
 from cfsgen.solvers.mechanics import Mechanics
 
-FAMILIES = {"bending": Bending(), "twist_bend": TwistBend(), "twist_elongate": TwistElongate()}
+FAMILIES = {
+    "arm": {"bending": Bending(), "twist_bend": TwistBend(), "twist_elongate": TwistElongate()},
+    "actuator": {"inflation": Inflation()},
+}
 
 
-def run(levels: list[str]) -> dict:
+def run(levels: list[str], scene_name: str = "arm") -> dict:
     """Smallest air det F per frame, per level and family."""
-    scene = arm()
+    scene = builtin_scene(scene_name)
     mech = Mechanics(scene)
     displacements = {
         name: [mech.displacement_function(rec.u) for rec in mech.episode(fam) if rec.frame > 0]
-        for name, fam in FAMILIES.items()
+        for name, fam in FAMILIES[scene_name].items()
     }
     out: dict = {"scene": scene.name, "levels": {}}
     for level in levels:
@@ -55,21 +58,23 @@ def run(levels: list[str]) -> dict:
 
 
 def format_table(res: dict) -> str:
-    lines = ["| level | dofs | " + " | ".join(f"{f}: min det F (frame)" for f in FAMILIES) + " | frames below threshold |",
-             "|---|---|" + "---|" * len(FAMILIES) + "---|"]
+    fams = FAMILIES[res["scene"]]
+    lines = [f"scene {res['scene']}", "", "| level | dofs | " + " | ".join(f"{f}: min det F (frame)" for f in fams) + " | frames below threshold |",
+             "|---|---|" + "---|" * len(fams) + "---|"]
     for level, row in res["levels"].items():
-        cells = " | ".join(f"{row[f]['min_det_F']:.3f} ({row[f]['at_frame']})" for f in FAMILIES)
-        bad = "; ".join(f"{f}: {row[f]['frames_below_threshold']}" for f in FAMILIES if row[f]["frames_below_threshold"])
+        cells = " | ".join(f"{row[f]['min_det_F']:.3f} ({row[f]['at_frame']})" for f in fams)
+        bad = "; ".join(f"{f}: {row[f]['frames_below_threshold']}" for f in fams if row[f]["frames_below_threshold"])
         lines.append(f"| {level} | {row['dofs']} | {cells} | {bad or 'none'} |")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scene", default="arm", choices=sorted(FAMILIES))
     ap.add_argument("--levels", default="fast,draft,coarse,medium")
     ap.add_argument("--json", default=None, help="write the results to this JSON file")
     args = ap.parse_args(argv)
-    res = run(args.levels.split(","))
+    res = run(args.levels.split(","), args.scene)
     res["cpu_count"] = os.cpu_count()
     print(format_table(res))
     if args.json:

@@ -93,10 +93,14 @@ def _graded(scene, hs: list[float], finest_uniform: dict) -> dict:
         print(f"  L{layer} ({i:2d},{j:2d}) {vals}   {Cu[k]:9.4f}")
     seq = np.array([tab[n]["C_pF"] for n in names])
     decreasing = bool(np.all(np.diff(seq, axis=0) <= 0))
-    low = np.minimum(seq[-1], Cu)
+    low = np.minimum(seq.min(axis=0), Cu)
     print(f"  graded sequence decreases under refinement for every readout: {decreasing}")
-    print("  if the values keep decreasing, the open-space values lie below the smallest computed "
-          f"(pF): adjacent L1 {low[0]:.4f}, opposite L1 {low[1]:.4f}")
+    if decreasing:
+        print("  if the values keep decreasing, the open-space values lie below the smallest computed "
+              f"(pF): adjacent L1 {low[0]:.4f}, opposite L1 {low[1]:.4f}")
+    else:
+        print("  not monotone: the graded levels bound nothing; smallest computed value (pF): "
+              f"adjacent L1 {low[0]:.4f}, opposite L1 {low[1]:.4f}")
     return {"levels": tab, "decreasing": decreasing, "smallest_computed_pF": low.tolist()}
 
 
@@ -188,12 +192,16 @@ def main(argv: list[str] | None = None) -> dict:
             vals = "  ".join(f"{tab[n]['C_pF'][k]:9.4f}" for n in names)
             print(f"  L{layer} ({i:2d},{j:2d}) {vals}   {Cinf[k]:9.4f}  {p[k] if p is not None else float('nan'):5.2f}")
         errs = {n: float(np.max(np.abs(np.array(tab[n]["C_pF"]) / Cinf - 1))) for n in names}
-        print("  max |C/C_inf - 1|: " + ", ".join(f"{n} {100 * e:.2f} %" for n, e in errs.items()))
-        ok = [n for n in names if errs[n] <= 0.01]
-        print(f"  coarsest level within 1 % of C_inf: {ok[0] if ok else 'none of these'}")
-        if p is not None and np.min(p) < 1.0:
+        reliable = p is None or np.min(p) >= 1.0
+        if reliable:
+            print("  max |C/C_inf - 1|: " + ", ".join(f"{n} {100 * e:.2f} %" for n, e in errs.items()))
+            ok = [n for n in names if errs[n] <= 0.01]
+            print(f"  coarsest level within 1 % of C_inf: {ok[0] if ok else 'none of these'}")
+        else:
+            ok = []
             print(f"  observed order {np.min(p):.2f} < 1 (the energy rate of an r^1/2 edge singularity): "
-                  "pre-asymptotic, so C_inf is NOT a reliable open-space value")
+                  "pre-asymptotic, so C_inf is NOT a reliable open-space value and no level's error "
+                  "against it is reported")
         sym = _symmetry(np.array(tab[names[-1]]["C_pF"]), n_layers) if scene.name == "arm" else None
         if sym:
             print(f"  symmetric pairs: adjacent spread {sym['adjacent_pairs_max_rel_spread']:.1e}, "
@@ -201,7 +209,8 @@ def main(argv: list[str] | None = None) -> dict:
             print("  layers vs layer 1 (rel., finest level): " + "; ".join(
                 f"L{k + 1}: adj {100 * row[0]:+.2f} % opp {100 * row[1]:+.2f} %" for k, row in enumerate(sym["layer_rel_to_layer1"])))
         entry = {"levels": tab, "C_inf_pF": Cinf.tolist(), "observed_order": None if p is None else p.tolist(),
-                 "max_rel_error": errs, "within_1pct": ok, "symmetry": sym}
+                 "C_inf_reliable": bool(reliable), "max_rel_error": errs if reliable else None,
+                 "within_1pct": ok, "symmetry": sym}
         if scene.name == "arm" and args.graded:
             entry["graded"] = _graded(scene, [float(v) * 1e-3 for v in args.graded.split(",")], tab[names[-1]])
         if not args.quick:

@@ -54,17 +54,23 @@ def episode_key(scene: Scene, load, capacitance: bool) -> str:
 
     The scene (with its discretisation), the full load config (sampled values
     included), whether capacitances are solved, and the shard layout version.
-    The seed and the sampling ranges enter through the load's values.
+    The seed and the sampling ranges enter through the load's values.  With
+    capacitances, also the electrostatics level's own key (its mesh, air-map
+    and outer settings and the solver version): a change there changes the
+    numbers without changing the scene.
     """
-    blob = json.dumps(
-        {
-            "scene": config_hash(scene),
-            "load": load.model_dump(mode="json"),
-            "capacitance": bool(capacitance),
-            "shard_schema": SHARD_SCHEMA,
-        },
-        sort_keys=True,
-    ).encode()
+    parts = {
+        "scene": config_hash(scene),
+        "load": load.model_dump(mode="json"),
+        "capacitance": bool(capacitance),
+        "shard_schema": SHARD_SCHEMA,
+    }
+    if capacitance:
+        from cfsgen.solvers.electrostatics.api import level_key
+        from cfsgen.solvers.electrostatics.levels import resolve_level
+
+        parts["electrostatics"] = level_key(resolve_level(scene, scene.discretisation.electrostatics_level))
+    blob = json.dumps(parts, sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 

@@ -94,9 +94,9 @@ def test_twist_bend_paper_example_twist_smaller_and_slopes_flip_after_frame_13()
 
 
 def test_twist_bend_moderate_twist_smaller_and_slopes_flip_after_frame_13():
-    """The same behaviour at 3 deg/frame (39 deg after the twist stage), where
-    the capacitance solver's air map is valid: the physical reason is the
-    same as for the paper's example (twist shears, bending stretches)."""
+    """The same behaviour at a milder 3 deg/frame (39 deg after the twist
+    stage): the physical reason is the same as for the paper's example (twist
+    shears, bending stretches), so it must not depend on the amplitude."""
     _twist_bend_behaviour(TwistBend(theta_deg=-3.0))
 
 

@@ -444,3 +444,25 @@ def test_rest_cache_roundtrip(tmp_path):
     assert len(files) == 1 and not list(tmp_path.glob("*.tmp"))
     C2 = rest_capacitances(sc, lev, directory=tmp_path)
     np.testing.assert_array_equal(C1, C2)
+
+
+def test_air_map_splits_twist_from_bending(arm_solver):
+    """The air map limits the air's share of the sections' rotation by two
+    rates: bending curvature (folds the concave side) and twist rate (shears
+    the air about the axis).  A pure twist about the bar's axis must show as
+    twist only, at its rate theta / L (the angle is linear in z, so the
+    per-slice rate is exact to rounding), and a planar bend as bending only."""
+    L, theta = 1.0, np.deg2rad(60.0)
+
+    def twist(X):
+        a = theta * (-X[2]) / L  # clamp at z = 0, tip at z = -L
+        c, s = np.cos(a), np.sin(a)
+        return np.stack([c * X[0] - s * X[1] - X[0], s * X[0] + c * X[1] - X[1], 0 * X[2]])
+
+    am = arm_solver.airmap
+    am.positions(twist)
+    assert am.last_tau == pytest.approx(theta / L, rel=1e-6)
+    assert am.last_kappa <= 1e-9 * am.last_tau
+    am.positions(bend(0.3))
+    assert am.last_kappa > 0.1  # 1/m
+    assert am.last_tau <= 1e-6 * am.last_kappa

@@ -20,8 +20,9 @@ mm = 1e-3
 CHAMBER = actuator().geometry.chamber
 
 # Gauge pressures (Pa) of the default `actuator inflation`, mechanics level 0
-# with selective reduced integration (the default since it removes the ~10 %
-# volumetric-locking excess of full integration; cfsgen/solvers/mechanics.py),
+# with selective reduced integration (the default since it removes most of the
+# volumetric-locking excess of full integration: 19-25 % above the refined SRI
+# reference with full integration, 6-8 % with SRI; BENCHMARKS.md),
 # Dragon Skin 30 Ogden fit (cfsgen/scenes), frames 1..20.
 # test_default_inflation_pressures_unchanged re-derives them with the solver.
 DEFAULT_PRESSURES = np.array([

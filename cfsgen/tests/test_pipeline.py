@@ -290,3 +290,19 @@ def test_store_splits_paper_sizes(tmp_path):
     assert (read_merged(ob2).split_classify.values == b2.split_classify.values).all()
     with pytest.raises(MergeError, match="expected a bending"):
         store_splits(pt, pb, tmp_path / "x")
+
+
+def test_episode_key_follows_the_electrostatics_level():
+    """A shard's capacitances depend on the electrostatics level (mesh, air map,
+    solver version), including settings the scene's own hash does not see, so
+    the episode key carries the level's key: another level, another key."""
+    from cfsgen.config import Discretisation
+    from cfsgen.pipeline.manifest import episode_key
+    from cfsgen.scenes import arm
+
+    a = arm().model_copy(update={"discretisation": Discretisation(electrostatics_level="coarse")})
+    b = arm().model_copy(update={"discretisation": Discretisation(electrostatics_level="fast")})
+    load = Bending()
+    assert episode_key(a, load, True) != episode_key(b, load, True)
+    assert episode_key(a, load, True) == episode_key(a, load, True)
+    assert episode_key(a, load, False) != episode_key(a, load, True)

@@ -126,12 +126,13 @@ def test_terms_are_full_and_reduced_rules(terms):
     assert len(integration_terms(_distorted_mesh(), OGDEN, sri=False)) == 1
 
 
-def test_sri_tangent_matches_finite_difference_of_residual(terms, rng):
+def test_sri_tangent_matches_finite_difference_of_residual(terms):
     """dr/du of the summed (full + reduced) residual by central differences.
 
     Same bound as test_kernels: h = 1e-7 m on ~1e-2 m displacements makes
     truncation and rounding both ~1e-8 relative; 1e-6 catches any missing
-    term (O(1))."""
+    term (O(1)).  Its own generator, so the draw does not depend on test order."""
+    rng = np.random.default_rng(1)
     fld = terms[0].field
     u = _random_u(fld, rng)
     _, Ke, _, _ = internal_forces(u, terms, True)

@@ -160,7 +160,8 @@ class AirMap:
         self.k_lo = np.clip(np.searchsorted(self.zs, zeta, side="right") - 1, 0, max(nz - 2, 0))
         self.t_lo = (zeta - self.zs[self.k_lo]) / (self.zs[self.k_lo + 1] - self.zs[self.k_lo])
         self.a_eff = float(np.max(grid.half[:2]))
-        self.last_kappa = 0.0
+        self.last_kappa = 0.0  # largest bending curvature of the last map, 1/m
+        self.last_tau = 0.0  # largest twist rate of the last map, rad/m
         # per-slice reference data (material nodes only)
         M = np.zeros((nzb, self.nxy), dtype=bool)
         M.reshape(-1)[self.mat] = True

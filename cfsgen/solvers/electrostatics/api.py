@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 __all__ = ["capacitances", "get_solver", "rest_capacitances", "cache_dir", "level_key"]
 
 # bump when a change of the solver changes its numbers (invalidates disk caches)
-SOLVER_VERSION = "es-1"
+SOLVER_VERSION = "es-2"  # es-2: air map with separate bending / twist limits
 
 _SOLVERS: dict[tuple, CapacitanceSolver] = {}
 

@@ -38,9 +38,10 @@ _ARM_H = {"draft": 0.02, "coarse": 0.0125, "default": 0.0125, "medium": 0.007, "
 # the actuator is ~5x smaller: its h (m), walls of 3 mm get cells <= h_wall
 _CHAMBER_H = {"draft": 0.006, "coarse": 0.004, "default": 0.004, "medium": 0.003, "fine": 0.002, "finest": 0.0015, "fast": 0.006}
 LEVEL_NAMES = tuple(_ARM_H)  # "fast" last: integer levels keep their meaning
-# "fast": the draft cell size with one grading line per edge and faster
-# growing air shells, for exploring parameters quickly (arm: 28k instead of
-# 84k dofs, about 0.3 s per frame).  Measured on the paper's bending example
+# "fast": the draft cell size with one grading line per edge (and a first air
+# shell of 0.2 h), for exploring parameters quickly (arm: 34k instead of 84k
+# dofs, about 0.25 s per frame).  Faster-growing shells (2.0) were tried and
+# inverted the air map in the twist episodes.  Measured on the paper's bending example
 # against "fine" (python -m cfsgen.bench.accuracy): calibrated readouts within
 # 1.6 % of the largest readout range, raw readouts 10 % high.
 _LEAN = {"fast"}
