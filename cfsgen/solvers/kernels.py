@@ -46,8 +46,9 @@ def _deformation_gradient(ue, dN):
 # Not cached on disk: the material law is a dispatcher argument, and numba's
 # cache index pickles the argument types, which fails ("underlying object has
 # vanished") when the index holds an overload for a law this process never
-# imported (seen with two processes using different laws).  The compile costs
-# a few seconds once per process.
+# imported (seen with two processes using different laws).  The solver calls
+# the per-law specialisations of cfsgen.solvers.law_kernels instead, which
+# are cached (a new process saves ~10 s of compilation per law).
 @njit(parallel=True, cache=False)
 def element_forces(u, conn, dNdX, w, law, params, want_tangent):
     """Internal forces, tangents and energy of every cell.

@@ -30,6 +30,7 @@ from skfem import MeshHex
 from cfsgen.config import Discretisation, Material, Scene
 from cfsgen.solvers.fem import CSRPattern, FacetField, ReferenceField, csr_pattern, facet_field, reference_field
 from cfsgen.solvers.kernels import element_forces, pressure_forces, scatter_matrix, scatter_vector
+from cfsgen.solvers.law_kernels import element_forces_for
 from cfsgen.solvers.linear import default_factorizer
 from cfsgen.solvers.loads import LoadState, load_program
 from cfsgen.solvers.materials import material_law, volumetric_split
@@ -78,6 +79,15 @@ def integration_terms(mesh: MeshHex, material: Material, quadrature_order: int =
     return [QuadratureTerm(full, iso.kernel, iso.params), QuadratureTerm(reduced, vol.kernel, vol.params)]
 
 
+def _term_forces(u: np.ndarray, t: QuadratureTerm, tangent: bool):
+    """One term's cell forces: the law's disk-cached specialisation if it has
+    one (no compile in a new process), else the generic kernel."""
+    kern = element_forces_for(t.kernel)
+    if kern is not None:
+        return kern(u, t.field.conn, t.field.dNdX, t.field.w, t.params, tangent)
+    return element_forces(u, t.field.conn, t.field.dNdX, t.field.w, t.kernel, t.params, tangent)
+
+
 def internal_forces(u: np.ndarray, terms: list[QuadratureTerm], tangent: bool):
     """Cell internal forces, tangents, energies and smallest det F, summed over ``terms``.
 
@@ -88,9 +98,9 @@ def internal_forces(u: np.ndarray, terms: list[QuadratureTerm], tangent: bool):
     summed discrete energy; min_J is the smallest det F over all point sets.
     """
     t0, *rest = terms
-    re, Ke, energy, min_J = element_forces(u, t0.field.conn, t0.field.dNdX, t0.field.w, t0.kernel, t0.params, tangent)
+    re, Ke, energy, min_J = _term_forces(u, t0, tangent)
     for t in rest:
-        re2, Ke2, energy2, min_J2 = element_forces(u, t.field.conn, t.field.dNdX, t.field.w, t.kernel, t.params, tangent)
+        re2, Ke2, energy2, min_J2 = _term_forces(u, t, tangent)
         re += re2
         if tangent:
             Ke += Ke2
@@ -175,7 +185,7 @@ class Mechanics:
     nu = 0.49 cantilever on the arm's default mesh: 5.8 % -> 0.76 % tip error
     (cfsgen/tests/test_sri.py).  Cost: one more kernel pass over 8 points per
     cell (the sparse factorisation dominates a frame) and one more numba
-    specialisation of the kernel to compile per process (about 4.5 s).
+    kernel, compiled once and cached on disk (:mod:`cfsgen.solvers.law_kernels`).
     SVK and the compressible neo-Hookean law have no such split and are
     always fully integrated (see :func:`cfsgen.solvers.materials.volumetric_split`).
     """

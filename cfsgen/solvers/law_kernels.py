@@ -1,0 +1,55 @@
+"""Per-law specialisations of :func:`cfsgen.solvers.kernels.element_forces`, cached on disk.
+
+``element_forces`` takes the material's point kernel as an argument, which
+numba cannot cache across processes (the cache index would pickle the
+dispatcher type, and fails once two processes used different laws).  Each
+function here fixes one law as a global instead, so its cache key holds only
+arrays and flags: a new process (a CLI call, a pipeline worker) loads the
+compiled code instead of compiling it again (seconds per law).
+
+:func:`element_forces_for` returns the specialisation of a law kernel, or
+``None`` for a kernel without one (the caller then uses the generic kernel).
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from cfsgen.solvers.kernels import element_forces
+from cfsgen.solvers.materials import neohooke, ogden, svk, volumetric
+
+__all__ = ["element_forces_for"]
+
+
+@njit(cache=True)
+def element_forces_svk(u, conn, dNdX, w, params, want_tangent):
+    return element_forces(u, conn, dNdX, w, svk.svk, params, want_tangent)
+
+
+@njit(cache=True)
+def element_forces_neohooke(u, conn, dNdX, w, params, want_tangent):
+    return element_forces(u, conn, dNdX, w, neohooke.neohooke, params, want_tangent)
+
+
+@njit(cache=True)
+def element_forces_ogden(u, conn, dNdX, w, params, want_tangent):
+    return element_forces(u, conn, dNdX, w, ogden.ogden, params, want_tangent)
+
+
+@njit(cache=True)
+def element_forces_volumetric(u, conn, dNdX, w, params, want_tangent):
+    return element_forces(u, conn, dNdX, w, volumetric.volumetric, params, want_tangent)
+
+
+_SPECIALISED = {
+    svk.svk: element_forces_svk,
+    neohooke.neohooke: element_forces_neohooke,
+    ogden.ogden: element_forces_ogden,
+    volumetric.volumetric: element_forces_volumetric,
+}
+
+
+def element_forces_for(law):
+    """The disk-cached ``element_forces`` with ``law`` fixed (same arguments
+    without ``law``), or ``None`` if ``law`` has no specialisation."""
+    return _SPECIALISED.get(law)
