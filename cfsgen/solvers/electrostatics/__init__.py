@@ -15,14 +15,16 @@ the symbolic analysis done once), :mod:`.airmap`, :mod:`.levels`,
 :mod:`.solver`, :mod:`.api` (entry points, rest-state cache),
 :mod:`.standin` (analytic deformations for tests and benchmarks).
 
-Measured status (``python -m cfsgen.bench.capacitance``): the absorbing
-condition at 3 m costs < 0.01 % against 6 m; the air map stays valid on
-analytic bends of the arm up to a 0.65 m tip deflection (0.7 m inverts and
-raises :class:`AirMapInvertedError`); the absolute readouts converge slowly
-with the mesh (electrode-edge singularities: observed order 0.5 to 1.3), so
-even the 3.5 mm level is not demonstrably within 1 % of the open-space
-value, while calibrated readouts c = C / C_rest - 1 of the coarse level
-match the fine level's within about 2 % of their range.
+Measured status (``cfs-bench capacitance``, ``cfs-bench airmap``,
+``cfs-bench accuracy``; BENCHMARKS.md): the absorbing condition at 3 m costs
+< 0.02 % against 6 m; the air map stays valid on all frames of the paper's
+arm episodes (bending, twist_bend to 89 deg, twist_elongate) and the
+actuator's inflation at the levels fast to medium; the absolute readouts
+converge slowly and not yet demonstrably (uniform refinement: observed
+order 0.19, 3.3 % from the default level to the finest), so no level is
+shown to be within 1 % of the open-space value, while calibrated readouts
+c = C / C_rest - 1 of the default level match the fine level's within
+0.6 % of the largest readout range.
 """
 
 from __future__ import annotations
