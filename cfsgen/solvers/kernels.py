@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from cfsgen.solvers.tensor3 import cofactor
+
 __all__ = [
     "element_forces",
     "element_forces_numpy",
@@ -194,19 +196,6 @@ def scatter_vector(re, rows, out):
                 out[r] += re[e, p]
 
 
-@njit(cache=True)
-def _cofactor(F):
-    """cof F = J F^-T, from cross products of the columns of F (no inverse)."""
-    cof = np.empty((3, 3))
-    for J in range(3):
-        J1 = (J + 1) % 3
-        J2 = (J + 2) % 3
-        cof[0, J] = F[1, J1] * F[2, J2] - F[2, J1] * F[1, J2]
-        cof[1, J] = F[2, J1] * F[0, J2] - F[0, J1] * F[2, J2]
-        cof[2, J] = F[0, J1] * F[1, J2] - F[1, J1] * F[0, J2]
-    return cof
-
-
 @njit(parallel=True, cache=True)
 def pressure_forces(x, conn, N, dNdX, normal, w, want_tangent):
     """Deformed-area vectors of a facet set: the follower-pressure kernel.
@@ -242,7 +231,7 @@ def pressure_forces(x, conn, N, dNdX, normal, w, want_tangent):
                     xq[i] += N[f, q, a] * xe[a, i]
                     for J in range(3):
                         F[i, J] += xe[a, i] * dN[a, J]
-            nda = _cofactor(F) @ normal[f, q]
+            nda = cofactor(F) @ normal[f, q]
             wq = w[f, q]
             vol[f] += wq * (xq[0] * nda[0] + xq[1] * nda[1] + xq[2] * nda[2]) / 3.0
             for a in range(27):

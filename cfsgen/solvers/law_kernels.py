@@ -7,6 +7,10 @@ function here fixes one law as a global instead, so its cache key holds only
 arrays and flags: a new process (a CLI call, a pipeline worker) loads the
 compiled code instead of compiling it again (seconds per law).
 
+The four wrappers are written out on purpose: functions made by a factory
+would share one source location and qualified name, which is what numba's
+disk cache is keyed by, and closures over a dispatcher are not cacheable.
+
 :func:`element_forces_for` returns the specialisation of a law kernel, or
 ``None`` for a kernel without one (the caller then uses the generic kernel).
 """

@@ -260,15 +260,15 @@ class AirMap:
         Rg, xg, Xg = R[k0], xc[:, k0], self.Xc[:, k0]
         # rotations of the slices relative to the clamp, as rotation vectors
         # (continuous along z: small steps between neighbouring slices)
-        om = matrix_to_rotvec(np.einsum("ji,mjk->mik", Rg, R))  # log(Rg^T R_m)
+        Rrel = np.einsum("ji,mjk->mik", Rg, R)  # Rg^T R_m
+        om = matrix_to_rotvec(Rrel)  # log(Rg^T R_m)
         zs = self.zs
-        # curvature of the slices' rotation along the body, per slice interval
-        # split the rate into bending (about an axis across the section) and
-        # twist (about the section's own axis): they fold the air differently
-        # and get their own limits below
+        # rate of the slices' rotation along the body, per slice interval,
+        # split into bending (about an axis across the section) and twist
+        # (about the section's own axis, the rotated z): they fold the air
+        # differently and get their own limits below
         if zs.size > 1:
             dom = np.diff(om, axis=0)
-            Rrel = np.einsum("ji,mjk->mik", Rg, R)
             axis = 0.5 * (Rrel[:-1, :, 2] + Rrel[1:, :, 2])
             axis /= np.linalg.norm(axis, axis=1)[:, None]
             twist = (dom * axis).sum(axis=1)
@@ -288,7 +288,8 @@ class AirMap:
         gT, r = self.g, self.r
         # rotation weight: the air at distance r from the axis may turn with
         # at most c / (kappa r) of the sections' rotation, kappa the largest
-        # curvature of the body, else the concave side folds (rod-map limit).
+        # bending curvature of the body, else the concave side folds (rod-map
+        # limit); the twist rate tau gets the same form with its own margin.
         # kappa is global on purpose: a weight varying along z folds the air
         # (measured); a smooth minimum (p = 4) avoids a kink in r.
         kr = self.last_kappa * r / self.s.curvature_margin

@@ -27,19 +27,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from cfsgen.solvers.tensor3 import cofactor
+
 __all__ = ["volumetric", "volumetric_numpy"]
 
 
 @njit(cache=True)
 def volumetric(F, params, S, D):
     bulk = params[0]
-    cof = np.empty((3, 3))  # cof F = J F^-T
-    for I in range(3):
-        I1 = (I + 1) % 3
-        I2 = (I + 2) % 3
-        cof[0, I] = F[1, I1] * F[2, I2] - F[2, I1] * F[1, I2]
-        cof[1, I] = F[2, I1] * F[0, I2] - F[0, I1] * F[2, I2]
-        cof[2, I] = F[0, I1] * F[1, I2] - F[1, I1] * F[0, I2]
+    cof = cofactor(F)  # cof F = J F^-T
     J = F[0, 0] * cof[0, 0] + F[0, 1] * cof[0, 1] + F[0, 2] * cof[0, 2]
     if not (J > 0.0):
         return np.inf
