@@ -17,6 +17,7 @@ from typing import Optional
 import typer
 
 from cfsgen.config import FAMILIES, ConfigError, Discretisation, Scene, load_scene, validate_load
+from cfsgen.io import write_json
 
 log = logging.getLogger("cfsgen")
 
@@ -203,7 +204,7 @@ def bench_mechanics(
         fail(f"--levels {levels!r}: expected comma-separated integers")
     res = bm.run(lv, factorize=solver)
     typer.echo(bm.format_table(res))
-    bm.write_json(res, json_out)
+    write_json(res, json_out)
     typer.echo(f"wrote {json_out}")
 
 
@@ -235,7 +236,7 @@ def bench_stress(
     logging.getLogger("cfsgen").setLevel(logging.ERROR)
     res = stress.run(short=short, names=case or None)
     typer.echo(stress.format_table(res))
-    stress.write_json(res, json_out)
+    write_json(res, json_out)
     typer.echo(f"wrote {json_out}")
 
 
@@ -259,7 +260,7 @@ def bench_accuracy(
     logging.getLogger("cfsgen").setLevel(logging.ERROR)
     res = accuracy.run(scene, ml, tuple(es_levels.split(",")))
     typer.echo(accuracy.format_table(res))
-    accuracy.write_json(res, json_out)
+    write_json(res, json_out)
     accuracy.plot(res, png)
     typer.echo(f"wrote {json_out} and {png}")
 
@@ -275,7 +276,7 @@ def bench_skip(
     logging.getLogger("cfsgen").setLevel(logging.ERROR)
     res = skip.run(es_level)
     typer.echo(skip.format_table(res))
-    skip.write_json(res, json_out)
+    write_json(res, json_out)
     typer.echo(f"wrote {json_out}")
 
 

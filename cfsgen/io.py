@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "atomic_write_text"]
+__all__ = ["atomic_path", "atomic_write_text", "write_json"]
 
 
 @contextmanager
@@ -38,3 +39,8 @@ def atomic_path(target: str | Path, suffix: str = "") -> Iterator[Path]:
 def atomic_write_text(target: str | Path, text: str) -> None:
     with atomic_path(target) as tmp:
         tmp.write_text(text)
+
+
+def write_json(obj, target: str | Path, indent: int = 2) -> None:
+    """``obj`` as JSON in ``target``, atomically (numpy scalars written as floats)."""
+    atomic_write_text(target, json.dumps(obj, indent=indent, default=float))

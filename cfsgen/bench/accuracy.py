@@ -16,7 +16,6 @@ draws time against error as PNG.
 
 from __future__ import annotations
 
-import json
 import platform
 import resource
 import time
@@ -181,8 +180,3 @@ def plot(res: dict, path: str | Path) -> None:
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
-
-def write_json(res: dict, path: str | Path) -> None:
-    from cfsgen.io import atomic_write_text
-
-    atomic_write_text(path, json.dumps(res, indent=2))

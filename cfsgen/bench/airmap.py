@@ -15,12 +15,12 @@ instead of returning a number).  Cheap: seconds to a minute per level.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 
 import numpy as np
 
 from cfsgen.config import Bending, Inflation, TwistBend, TwistElongate
+from cfsgen.io import write_json
 from cfsgen.scenes import builtin_scene
 from cfsgen.solvers.electrostatics import CapacitanceSolver
 from cfsgen.solvers.mechanics import Mechanics
@@ -78,9 +78,7 @@ def main(argv: list[str] | None = None) -> dict:
     res["cpu_count"] = os.cpu_count()
     print(format_table(res))
     if args.json:
-        from cfsgen.io import atomic_write_text
-
-        atomic_write_text(args.json, json.dumps(res, indent=1))
+        write_json(res, args.json, indent=1)
         print(f"wrote {args.json}")
     return res
 

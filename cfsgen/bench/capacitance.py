@@ -14,7 +14,6 @@ episode of the arm (analytic bend, :func:`cfsgen.solvers.electrostatics.standin.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import time
@@ -22,6 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from cfsgen.io import write_json
 from cfsgen.scenes import actuator, arm
 from cfsgen.solvers.electrostatics import AirMapInvertedError, CapacitanceSolver
 from cfsgen.solvers.electrostatics.levels import graded_level, resolve_level
@@ -242,8 +242,7 @@ def main(argv: list[str] | None = None) -> dict:
     res["cpu_count"] = os.cpu_count()
     res["linear_solver"] = "pardiso (MKL, SPD Cholesky, symbolic analysis once, 12 right-hand sides per solve)"
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(res, fh, indent=1)
+        write_json(res, args.json, indent=1)
     return res
 
 

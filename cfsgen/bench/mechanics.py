@@ -8,10 +8,8 @@ finest level's.  ``cfs-bench mechanics`` prints the table and writes JSON.
 
 from __future__ import annotations
 
-import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -83,8 +81,3 @@ def format_table(res: dict) -> str:
     out.append(f"coarsest level within {100 * res['tolerance_rel']:.1f} % of the finest at frame 40: level {res['coarsest_within_tolerance']}")
     return "\n".join(out)
 
-
-def write_json(res: dict, path: str | Path) -> None:
-    from cfsgen.io import atomic_write_text
-
-    atomic_write_text(path, json.dumps(res, indent=2))

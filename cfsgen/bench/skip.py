@@ -19,9 +19,7 @@ and reports both times and the difference in results:
 
 from __future__ import annotations
 
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -109,8 +107,3 @@ def format_table(res: dict) -> str:
         out.append(f"| {r['skip']} | {r['skipped_s']:.3g} | {r['full_s']:.3g} | {saved:.3g} | {r['result_change']:.2e} | {r['note']} |")
     return "\n".join(out)
 
-
-def write_json(res: dict, path: str | Path) -> None:
-    from cfsgen.io import atomic_write_text
-
-    atomic_write_text(path, json.dumps(res, indent=2, default=float))

@@ -17,11 +17,9 @@ Checks per converged frame:
 
 from __future__ import annotations
 
-import json
 import platform
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -215,8 +213,3 @@ def format_table(res: dict) -> str:
         )
     return "\n".join(out)
 
-
-def write_json(res: dict, path: str | Path) -> None:
-    from cfsgen.io import atomic_write_text
-
-    atomic_write_text(path, json.dumps(res, indent=2, default=float))
