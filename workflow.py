@@ -101,7 +101,7 @@ PRESETS: dict[str, dict] = {
         "out": "build/ci/data",
         "runs": "build/ci/runs",
         "level": 0,
-        "frames": 16,  # the classifier reads frames 15..40
+        "frames": 16,  # the classifier reads frames 15..40: 16 leaves it frames 15 and 16
         "bending_episodes": 3,
         "twist_bend_episodes": 3,
         "workers": 1,
@@ -211,6 +211,7 @@ def _train(cfg: WorkflowConfig, task: str) -> None:
 
 def _report(cfg: WorkflowConfig) -> None:
     from cfsgen.datasets.merge import read_merged
+    from cfsgen.io import atomic_write_text
     from cfsgen.pipeline.manifest import Manifest
 
     lines = ["# Report", "", f"Scene `{cfg.scene}`, seed {cfg.seed}, level {cfg.level if cfg.level is not None else 'default'}, "
@@ -227,19 +228,20 @@ def _report(cfg: WorkflowConfig) -> None:
                 lines.append(f"|   {var} | {counts} | | | |")
     lines.append("")
     if cfg.trains():
+        from cfsgen.train.metrics import PAPER_ACCURACY, PAPER_FORCE
+
         for task in ("force", "classify"):
             met = json.loads((cfg.runs / task / "metrics.json").read_text())["test"]
             if task == "force":
-                lines.append(f"- force estimation, test: MAE {met['mae']:.4f} N, MSE {met['mse']:.4f} N^2 (paper: 1.373 N, 3.589 N^2)")
+                lines.append(f"- force estimation, test: MAE {met['mae']:.4f} N, MSE {met['mse']:.4f} N^2 "
+                             f"(paper: {PAPER_FORCE['mae']} N, {PAPER_FORCE['mse']} N^2)")
             else:
-                lines.append(f"- classification, test: accuracy {100 * met['accuracy']:.2f} % (paper: 100 %)")
+                lines.append(f"- classification, test: accuracy {100 * met['accuracy']:.2f} % "
+                             f"(paper: {100 * PAPER_ACCURACY:g} %)")
     else:
         lines.append("- training skipped: " + ("disabled in the configuration" if not cfg.train
                                                else "no capacitances in this configuration (the models' inputs)"))
-    cfg.runs.mkdir(parents=True, exist_ok=True)
-    tmp = cfg.runs / ".report.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(cfg.runs / "report.md")
+    atomic_write_text(cfg.runs / "report.md", "\n".join(lines) + "\n")
 
 
 # -------------------------------------------------------------------- rules
@@ -349,8 +351,9 @@ def _reason(st) -> list[str]:
     out = []
     if r.get("has_no_dependencies"):
         out.append("no inputs declared")
-    if r.get("uptodate_false"):
-        out.append("configuration changed or episodes not all done")
+    for utd, _, _ in r.get("uptodate_false", []):
+        out.append("not every episode has a current shard" if utd is _all_shards_current
+                   else "configuration changed (or not recorded yet)")
     if r.get("checker_changed"):
         out.append("checker changed")
     if r.get("missing_target"):
@@ -361,6 +364,8 @@ def _reason(st) -> list[str]:
         out.append("new input " + ", ".join(r["added_file_dep"]))
     if r.get("removed_file_dep"):
         out.append("removed input " + ", ".join(r["removed_file_dep"]))
+    if r.get("missing_file_dep"):
+        out.append("input does not exist: " + ", ".join(r["missing_file_dep"]))
     return out
 
 

@@ -2,14 +2,18 @@
 
 Each case either finishes and passes its conservation checks, or ends as a
 reported failure with a reason; no case may return a number silently wrong.
-Checks per converged frame:
+Checks per converged frame (mechanics only: no case here solves capacitances,
+so neither the air map nor the Maxwell matrix is checked):
 
 * equilibrium of reactions: clamp reaction + applied tip force (dead force or
-  plate force) = 0, relative to the applied force (or the plate's reaction
-  when the plate motion is prescribed);
+  plate force) = 0, relative to the largest force in play (the plate's
+  reaction when the plate motion is prescribed).  For inflation the applied
+  resultant is zero (a follower pressure on the closed chamber has none), so
+  the clamp reaction itself must vanish against the pressure force on the
+  chamber's largest face;
 * gas law for inflation: |p_abs V - p_atm (V0 + Q t)| / (p_atm V);
-* admissibility: min det F > 0 (and, with capacitances, the air map's);
-* with capacitances: reciprocity of the Maxwell matrix and positivity.
+* admissibility: min det F > 0;
+* scaling cases (E_1kPa, E_1GPa): last tip displacement equal to the unscaled reference's.
 
 ``cfs-bench stress`` prints the table and writes JSON; the test suite runs the
 ``short`` version of every case.
@@ -17,6 +21,7 @@ Checks per converged frame:
 
 from __future__ import annotations
 
+import os
 import platform
 import time
 from dataclasses import dataclass, field
@@ -39,6 +44,12 @@ def _material(scene: Scene, **upd) -> Scene:
     return scene.model_copy(update={"material": scene.material.model_copy(update=upd)})
 
 
+def _bending_scaled(E: float) -> Bending:
+    """The paper's bending example with its force scaled by E / E_arm (same displacement)."""
+    ref, E_arm = Bending(), arm().material.E
+    return Bending(vx=ref.vx * E / E_arm, vy=ref.vy * E / E_arm)
+
+
 @dataclass(frozen=True)
 class StressCase:
     name: str
@@ -51,7 +62,7 @@ class StressCase:
 
 
 CASES: list[StressCase] = [
-    StressCase("load_3x", "bending at 3x the largest sampled rate (12 N/frame, 480 N at frame 40)",
+    StressCase("load_3x", "bending at 3x the largest sampled rate (12 N/frame per component: |F| = 17 N/frame, 679 N at frame 40)",
                lambda: _at(arm()), Bending(vx=-12.0, vy=12.0), 4),
     StressCase("twist_180", "rigid-plate twist to 180 deg (4.5 deg/frame) with free translation",
                lambda: _at(arm()), TwistBend(theta_deg=4.5, axis=(0.0, 0.0, -1.0), twist_frames=40, vx=0.0, vy=0.0), 4),
@@ -64,10 +75,10 @@ CASES: list[StressCase] = [
                lambda: _material(_at(arm(), 2), nu=0.49), Bending(), 1,
                reference=lambda: (_material(_at(arm(), 3), nu=0.49), Bending())),
     StressCase("E_1kPa", "E = 1 kPa with the loads scaled by the same factor (displacement must not change)",
-               lambda: _material(_at(arm()), E=1e3), Bending(vx=-0.613 * 1e3 / 4.15e6, vy=-3.953 * 1e3 / 4.15e6), 3,
+               lambda: _material(_at(arm()), E=1e3), _bending_scaled(1e3), 3,
                reference=lambda: (_at(arm()), Bending())),
     StressCase("E_1GPa", "E = 1 GPa with the loads scaled by the same factor",
-               lambda: _material(_at(arm()), E=1e9), Bending(vx=-0.613 * 1e9 / 4.15e6, vy=-3.953 * 1e9 / 4.15e6), 3,
+               lambda: _material(_at(arm()), E=1e9), _bending_scaled(1e9), 3,
                reference=lambda: (_at(arm()), Bending())),
     StressCase("mesh_very_coarse", "bending on 1 x 1 x 4 quadratic cells",
                lambda: _at(arm(), 0, cells_xy=1, cells_z=4), Bending(), 3),
@@ -102,11 +113,13 @@ class CaseResult:
     notes: list[str] = field(default_factory=list)
 
 
-def _equilibrium(rec: FrameResult, size: float) -> float:
+def _equilibrium(rec: FrameResult, size: float, chamber_face: float = 0.0) -> float:
     """|clamp reaction + applied force|, relative to the forces in play.
 
-    The scale is the largest of the applied force, the clamp reaction and the
-    plate moment over the body size (a pure twist carries no net force)."""
+    The scale is the largest of the applied force, the clamp reaction, the
+    plate moment over the body size ``size`` (m; a pure twist carries no net
+    force) and the chamber pressure times ``chamber_face`` (m^2, the
+    chamber's largest face; a closed chamber's pressure has no resultant)."""
     ld = rec.load
     if ld.plate_rotation is not None and ld.plate_translation is not None:
         applied = rec.plate_force
@@ -115,9 +128,8 @@ def _equilibrium(rec: FrameResult, size: float) -> float:
     else:
         applied = ld.dead_force if ld.dead_force is not None else np.zeros(3)
     moment = np.linalg.norm(rec.plate_moment) / size if rec.plate_moment is not None else 0.0
-    scale = max(np.linalg.norm(applied), np.linalg.norm(rec.clamp_force), moment, 1e-30)
-    if rec.load.admitted_volume is not None:
-        return float("nan")  # pressure loads on a closed chamber cancel: no resultant to balance
+    pressure = abs(rec.pressure) * chamber_face if rec.pressure is not None else 0.0
+    scale = max(np.linalg.norm(applied), np.linalg.norm(rec.clamp_force), moment, pressure, 1e-30)
     return float(np.linalg.norm(rec.clamp_force + applied) / scale)
 
 
@@ -134,7 +146,9 @@ def _gas_law(rec: FrameResult, mech: Mechanics) -> float:
 # the residual, so it holds to round-off of p V (1e-12).
 EQUILIBRIUM_TOL = 1e-6
 GAS_LAW_TOL = 1e-9
-LOCKING_TOL = 0.02  # nu = 0.49 level 0 vs level 2 tip displacement (measured, see BENCHMARKS.md)
+# nu = 0.49 tip displacement against the 4 x 4 x 40 mesh (level 3): an accuracy
+# target, reported; measured 5.1 % at level 0, 0.46 % at level 2 (BENCHMARKS.md)
+LOCKING_TOL = 0.02
 SCALING_TOL = 1e-6
 
 
@@ -143,9 +157,7 @@ def run_case(case: StressCase, short: bool = False) -> CaseResult:
     res = CaseResult(case.name, case.what, n)
     t0 = time.perf_counter()
     mech = Mechanics(case.scene())
-    recs = []
-    for rec in mech.episode(case.family, frames=n):
-        recs.append(rec)
+    recs = list(mech.episode(case.family, frames=n))
     res.time_s = time.perf_counter() - t0
     loaded = [r for r in recs[1:] if r.converged]
     res.frames_converged = len(loaded)
@@ -157,7 +169,9 @@ def run_case(case: StressCase, short: bool = False) -> CaseResult:
         res.substep_frames = sum(r.substeps > 1 for r in loaded)
         res.min_J = min(r.min_J for r in loaded)
         size = max(mech.scene.geometry.body.size)
-        eq = [_equilibrium(r, size) for r in loaded]
+        ch = mech.scene.geometry.chamber
+        face = 0.0 if ch is None else max(ch.size[0] * ch.size[1], ch.size[1] * ch.size[2], ch.size[2] * ch.size[0])
+        eq = [_equilibrium(r, size, face) for r in loaded]
         res.equilibrium_rel = float(np.nanmax(eq)) if not np.all(np.isnan(eq)) else float("nan")
         gl = [_gas_law(r, mech) for r in loaded]
         res.gas_law_rel = float(np.nanmax(gl)) if not np.all(np.isnan(gl)) else float("nan")
@@ -195,7 +209,7 @@ def run(short: bool = False, names: list[str] | None = None) -> dict:
     return {
         "benchmark": "stress",
         "short": short,
-        "machine": {"cpus": __import__("os").cpu_count(), "platform": platform.platform()},
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
         "tolerances": {"equilibrium": EQUILIBRIUM_TOL, "gas_law": GAS_LAW_TOL, "locking": LOCKING_TOL, "scaling": SCALING_TOL},
         "rows": [r.__dict__ for r in rows],
     }

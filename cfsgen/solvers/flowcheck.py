@@ -25,8 +25,8 @@ diameter, L the chamber length along the inlet axis, g = 9.80665 m/s^2):
    plenum).  Default ``"developed"``, the conservative one.  The factor
    1 + M^2/4 is the first compressibility term of the isentropic stagnation
    pressure (binomial expansion of p0/p = (1 + (gamma-1)/2 M^2)^(gamma/(gamma-1)),
-   e.g. Anderson, Fundamentals of Aerodynamics), ~1 + 1e-5 here; M = k u / c
-   with c = sqrt(gamma R T) for dry air.
+   e.g. Anderson, Fundamentals of Aerodynamics), 1 + 4e-6 here (developed;
+   1 + 1e-6 plug); M = k u / c with c = sqrt(gamma R T) for dry air.
    Viscous stagnation excess ``stagnation_viscous = 2 mu k u / r``: in
    Homann's exact Navier-Stokes solution for axisymmetric stagnation-point
    flow on a wall (Homann 1936; Schlichting & Gersten, Boundary-Layer Theory,
@@ -34,7 +34,8 @@ diameter, L the chamber length along the inlet axis, g = 9.80665 m/s^2):
    stagnation pressure p0 exceeds the outer flow's total head by 2 mu a
    (a the outer strain rate, dw/dz -> -2a outside the boundary layer, 0 at
    the wall).  We bound a by peak speed / inlet radius (a jet that has not
-   spread); relative size 8 / (k Re), ~1 % here.  Why the peak is at a wall:
+   spread); relative size 8 / (k Re), 1.3 % here (developed).  Why the
+   peak is at a wall:
    in steady Navier-Stokes flow the Bernoulli function H = p + rho |u|^2 / 2
    obeys Laplace(H) - u.grad(H) / nu = rho |curl u|^2 >= 0 (from
    grad H = rho u x omega - mu curl omega), so H, and with it p <= H, has no
@@ -50,11 +51,11 @@ diameter, L the chamber length along the inlet axis, g = 9.80665 m/s^2):
    centre-line speed u_c = 3 K / (8 pi nu z) with kinematic momentum flux
    K = beta u^2 pi d^2 / 4 (beta = 4/3 developed, 1 plug), i.e.
    u_c / u = (3 beta / 32) Re d / z.  At the far wall (z = L = 124 mm,
-   ~21 d) this is 1.8 u (developed) or 1.4 u (plug): at or above the exit
-   peak, i.e. the far-field similarity law is not yet reached there (it is an
-   asymptote about a virtual origin, not a bound), and the jet arrives
-   essentially undecayed.  ``jet_decay`` = min(1, (laminar u_c at L) / (k u))
-   is reported for information only.
+   ~21 d) this is 1.8 u (developed, 0.91 of its exit peak 2 u) or 1.4 u
+   (plug, above its exit peak u): the far-field similarity law is not yet
+   reached there (it is an asymptote about a virtual origin, not a bound),
+   and the jet arrives essentially undecayed.  ``jet_decay`` =
+   min(1, (laminar u_c at L) / (k u)) is reported for information only.
 
 2. Viscous loss of the recirculation, ``viscous = C(a) mu U_r L / (2 D_h^2)``.
    The jet entrains chamber air; by continuity the same flux returns
@@ -63,14 +64,19 @@ diameter, L the chamber length along the inlet axis, g = 9.80665 m/s^2):
    independent of its momentum; we bound the returning flux by
    Q_r = Q_0 + 8 pi nu L (Q_0 = u pi r^2 the admitted flux) and let it pass
    through HALF the chamber cross-section A (the other half taken by the
-   jet; conservative), U_r = 2 Q_r / A.  The pressure drop is that of fully
-   developed laminar flow along L in the chamber's rectangular section,
-   f Re = C(a) with aspect ratio a = short / long side,
+   jet; conservative for the speed), U_r = 2 Q_r / A.  The pressure drop is
+   that of fully developed laminar flow at U_r along L in the chamber's FULL
+   rectangular section, f Re = C(a) with aspect ratio a = short / long side,
    C(a) = 96 (1 - 1.3553 a + 1.9467 a^2 - 1.7012 a^3 + 0.9564 a^4 - 0.2537 a^5)
    (Shah & London, Laminar Flow Forced Convection in Ducts, 1978, the
    rectangular-duct fit; C -> 96 is plane Poiseuille, 12 mu U L / h^2,
    C(1) = 56.9 the square duct) and hydraulic diameter
-   D_h = 4 A / P.
+   D_h = 4 A / P.  Using the full section's C and D_h while giving the flow
+   only half of A is a simplification, not a bound: a half section has the
+   smaller D_h, 0.034 Pa for a 27 x 14 mm half of the actuator's chamber and
+   0.10 Pa for a 54 x 7 mm one, against 0.028 Pa here (developed flow term
+   1.38 Pa instead of 1.31 Pa at most: every default-inflation frame still
+   fails; the plug, flow-only reading would pass frames 19-20 instead of 17-20).
 
 3. Hydrostatic head of the chamber air, ``hydrostatic = rho g H``, H the
    chamber's vertical extent.  This non-uniformity is not caused by the
@@ -255,7 +261,9 @@ def flow_check(
     # 3. hydrostatic head
     H = max(size) if vertical_extent is None else float(vertical_extent)
     if H < 0:
-        raise ValueError(f"vertical_extent must be >= 0, got {H}")
+        raise ValueError(f"vertical_extent must be >= 0 m, got {H}")
+    if not tolerance > 0:
+        raise ValueError(f"tolerance must be > 0, got {tolerance}")
     hydrostatic = rho * gravity * H
 
     flow = stagnation + viscous

@@ -76,6 +76,8 @@ def test_plug_profile_and_mounting():
     assert res.momentum_force_ratio[0] == pytest.approx(1.293 * 0.49 * math.pi * 9e-6 / (1000.0 * 7.56e-4), rel=1e-9)
     with pytest.raises(ValueError):
         flow_check(Inflation(), CHAMBER, [1.0], profile="parabolic")
+    with pytest.raises(ValueError, match="tolerance"):
+        flow_check(Inflation(), CHAMBER, [1.0], tolerance=0.0)
 
 
 def test_laminar_jet_does_not_decay_within_the_chamber():

@@ -68,6 +68,20 @@ def test_dry_run_then_run_then_up_to_date(tmp_path):
     assert all(v for k, v in stale(small(tmp_path, seed=1)).items() if k.startswith("generate"))
 
 
+def test_reasons_name_the_failed_check():
+    """A dry run says which up-to-date check failed, not a guess covering both."""
+    from collections import defaultdict
+    from types import SimpleNamespace
+
+    from doit.tools import config_changed
+
+    st = SimpleNamespace(reasons=defaultdict(
+        list, uptodate_false=[(workflow._all_shards_current, [], {}), (config_changed({}), [], {})],
+        missing_file_dep=["a.nc"]))
+    assert workflow._reason(st) == ["not every episode has a current shard",
+                                    "configuration changed (or not recorded yet)", "input does not exist: a.nc"]
+
+
 def test_cli_dry_run(tmp_path):
     res = subprocess.run([sys.executable, str(REPO / "workflow.py"), "--config", "ci", "--set", f"out={tmp_path}/d",
                           "--set", f"runs={tmp_path}/r", "--dry-run"], capture_output=True, text=True, timeout=120)

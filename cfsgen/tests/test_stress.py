@@ -21,5 +21,5 @@ def test_stress_case_passes_checks_or_fails_cleanly(case):
     else:
         assert r.reason, r
     if case.name == "nu_049_level2":
-        # locking at nu = 0.49 is resolved by the 3 x 3 x 30 mesh (measured 0.45 %)
+        # locking at nu = 0.49 is resolved by the 3 x 3 x 30 mesh (measured 0.46 %, BENCHMARKS.md)
         assert r.accuracy_pass, r
