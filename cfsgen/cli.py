@@ -220,6 +220,15 @@ def bench_capacitance(ctx: typer.Context) -> None:
     capacitance.main()
 
 
+@bench_app.command("reference", context_settings=_PASS_THROUGH)
+def bench_reference(ctx: typer.Context) -> None:
+    """Open-space rest readouts by the boundary element method, and each FEM level's error against them."""
+    from cfsgen.bench import reference
+
+    sys.argv = ["cfs-bench reference", *ctx.args]
+    reference.main()
+
+
 @bench_app.command("stress")
 def bench_stress(
     short: bool = typer.Option(False, "--short", help="A few frames per case (what the test suite runs)."),

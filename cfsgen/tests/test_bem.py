@@ -1,0 +1,193 @@
+"""The boundary element reference solver (cfsgen.solvers.bem) against closed forms and analytic cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import dblquad
+
+from cfsgen.scenes import actuator, arm
+from cfsgen.solvers.bem.panels import Panels, PanelSettings, _box_faces, _face_panels, build_panels, graded_nodes
+from cfsgen.solvers.bem.rectangle import panel_integrals, panel_integrals_numpy
+from cfsgen.solvers.bem.solver import EPS0, maxwell_matrix, rest_capacitances_bem
+from cfsgen.solvers.bem.symmetry import mirror_axes, panel_symmetry
+
+# Capacitance of the unit cube in units of 4 pi eps0 a (Hwang and Mascagni,
+# J. Appl. Phys. 95, 3798 (2004), random walks: 0.66067813 +- 1e-8; boundary
+# element extrapolations agree to 6 digits).
+CUBE = 0.6606781
+
+
+def _merge(parts) -> Panels:
+    return Panels(*(np.concatenate([getattr(q, f) for q in parts]) for f in
+                    ("lo", "hi", "axis", "sign", "electrode", "eps_behind", "eps_front")))
+
+
+def _box(lo, hi, s, eps=(1.0, 1.0), rects=None):
+    """Panels of a box; ``rects``: {(axis, sign): [(electrode, (p0, p1), (q0, q1))]}."""
+    rects = rects or {}
+    return _merge([_face_panels(flo, fhi, a, sg, s, rects.get((a, sg), []), *eps)
+                   for a, sg, flo, fhi in _box_faces(lo, hi)])
+
+
+def test_closed_forms_match_quadrature_and_twin():
+    """I and grad I . n of a rectangle equal adaptive quadrature; the numba kernel equals its numpy twin.
+
+    Targets off the plane, in the plane (outside and inside the rectangle:
+    the principal value of the normal derivative is 0 there), near a corner
+    and far away (where the kernel switches to its Gauss rule).
+    """
+    rng = np.random.default_rng(7)
+    lo = np.array([[0.1, -0.2, 0.3]])
+    hi = np.array([[0.1, 0.5, 0.9]])
+    axis = np.array([0])
+    targets = np.array([[0.3, 0.1, 0.4], [-0.05, 0.6, 1.2], [0.1001, 0.52, 0.91], [3.1, 2.0, 1.0], [9.0, 4.0, -3.0]])
+    normals = rng.normal(size=targets.shape)
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    I, D = panel_integrals_numpy(targets, normals, lo, hi, axis)
+    In, Dk = panel_integrals(targets, normals, lo, hi, axis)
+    for t, n, i, d in zip(targets, normals, I[:, 0], D[:, 0]):
+        r = lambda v, u: np.sqrt((t[0] - 0.1) ** 2 + (t[1] - u) ** 2 + (t[2] - v) ** 2)
+        iq = dblquad(lambda v, u: 1 / r(v, u), -0.2, 0.5, 0.3, 0.9, epsabs=1e-13)[0]
+        dq = dblquad(lambda v, u: -np.dot(t - (0.1, u, v), n) / r(v, u) ** 3, -0.2, 0.5, 0.3, 0.9, epsabs=1e-13)[0]
+        assert i == pytest.approx(iq, rel=1e-9)
+        assert d == pytest.approx(dq, rel=1e-8, abs=1e-12)
+    # numba closed form == numpy twin where both use it; the Gauss rule (far) within 1e-6
+    assert np.allclose(In[:3], I[:3], rtol=1e-13) and np.allclose(Dk[:3], D[:3], rtol=1e-12)
+    assert np.allclose(In[3:], I[3:], rtol=1e-6) and np.allclose(Dk[3:], D[3:], rtol=1e-5)
+    # in the plane: potential finite, principal-value normal field 0
+    inplane = np.array([[0.1, 0.1, 0.5], [0.1, 0.8, 0.5]])
+    nrm = np.tile([1.0, 0.0, 0.0], (2, 1))
+    Ip, Dp = panel_integrals_numpy(inplane, nrm, lo, hi, axis)
+    assert np.all(np.isfinite(Ip)) and np.all(Dp == 0.0)
+
+
+def test_unit_cube_capacitance_converges_at_first_order():
+    """A conducting cube in open space: C = 0.6606781 (4 pi eps0 a), within 0.1 %.
+
+    The charge density is singular at the cube's edges and corners; panels
+    graded towards the edges down to ``smallest`` converge at first order
+    in ``smallest`` (the error of the constant charge on the panels next
+    to the edges): halving it halves the error (ratio 1.6-2.5 accepted).
+    The finest run is within 0.1 %.
+    """
+    errs = []
+    for sm in (0.04, 0.02, 0.01):
+        p = _box((0, 0, 0), (1, 1, 1), PanelSettings(h=0.2, smallest=sm))
+        p.electrode[:] = 0
+        K, _ = maxwell_matrix(p, 1)
+        errs.append(K[0, 0] / (4 * np.pi * EPS0) / CUBE - 1)
+    assert all(e < 0 for e in errs)  # from below: collocation underestimates the edge charge
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    assert all(1.6 < r < 2.5 for r in ratios), ratios
+    assert abs(errs[-1]) < 1e-3, errs
+
+
+def test_guarded_plates_give_eps_s_over_l():
+    """Plates on a dielectric slab with a guard: C = eps0 eps_r S / l within 0.5 %.
+
+    A 1 mm slab (eps_r 3), 40 x 40 mm; the top face is one electrode at 1 V;
+    the bottom face is a 10 x 10 mm sense electrode surrounded by a grounded
+    guard that fills the rest of the face.  The field above the sense is
+    uniform, so its charge is eps0 eps_r S / l up to the fringe field that
+    reaches round the guard to the sense's outer (air) side.
+    """
+    L, l, a = 0.04, 0.001, 0.01
+    s = PanelSettings(h=0.002, smallest=0.0001)
+    c = L / 2
+    rects = {
+        (2, 1): [(0, (0, L), (0, L))],
+        (2, -1): [(1, (c - a / 2, c + a / 2), (c - a / 2, c + a / 2)),
+                  (2, (0, c - a / 2), (0, L)), (2, (c + a / 2, L), (0, L)),
+                  (2, (c - a / 2, c + a / 2), (0, c - a / 2)), (2, (c - a / 2, c + a / 2), (c + a / 2, L))],
+    }
+    p = _box((0, 0, 0), (L, L, l), s, eps=(3.0, 1.0), rects=rects)
+    assert np.all(p.electrode[(p.axis == 2)] >= 0)  # both plates fully covered
+    K, _ = maxwell_matrix(p, 3)
+    C = -K[1, 0]
+    assert C == pytest.approx(EPS0 * 3.0 * a * a / l, rel=5e-3)
+
+
+def test_symmetric_split_equals_full_solve():
+    """Solving class by class on the fundamental panels gives the full solve's Maxwell matrix (1e-9).
+
+    The split is exact algebra (the panels of a mirror-symmetric scene form
+    orbits, charges split into symmetric and antisymmetric parts), so only
+    round-off separates the two; the actuator's chamber walls are included.
+    """
+    for scene, h in ((arm(), 0.1), (actuator(), 0.02)):
+        axes = mirror_axes(scene)
+        assert axes == (0, 1, 2)
+        centre = scene.geometry.body.centre
+        p = build_panels(scene, PanelSettings(h=h, smallest=h / 4), {a: centre[a] for a in axes})
+        n_e = len(scene.electrodes)
+        K_sym, _ = maxwell_matrix(p, n_e, panel_symmetry(p, axes, centre))
+        K_full, _ = maxwell_matrix(p, n_e)
+        assert np.abs(K_sym - K_full).max() < 1e-9 * np.abs(K_full).max()
+
+
+def test_invariants_scaling_permittivity_positivity():
+    """Physical invariants of the BEM Maxwell matrix on the actuator (no symmetry used).
+
+    * scaling the geometry by s scales every capacitance by s (1e-10);
+    * with the same permittivity e on both sides of every surface the body
+      is invisible and C scales by e (1e-10);
+    * mutual capacitances are positive, self capacitances exceed the sum of
+      the mutual ones (the charge induced at infinity is positive);
+    * reciprocity: collocation is not symmetric by construction, so
+      C_ij = C_ji holds to the discretisation error only: within 2 % here
+      and closer on a finer mesh.
+    """
+    sc = actuator()
+    s = PanelSettings(h=0.02, smallest=0.005)
+    p = build_panels(sc, s)
+    K, _ = maxwell_matrix(p, 8)
+    off = K[~np.eye(8, dtype=bool)]
+    assert np.all(off < 0)
+    assert np.all(K.sum(axis=0) > 0)
+    p2 = Panels(p.lo * 3.0, p.hi * 3.0, p.axis, p.sign, p.electrode, p.eps_behind, p.eps_front)
+    K2, _ = maxwell_matrix(p2, 8)
+    assert np.allclose(K2, 3.0 * K, rtol=1e-10, atol=0)
+    pe = Panels(p.lo, p.hi, p.axis, p.sign, p.electrode, np.full(len(p), 2.5), np.full(len(p), 2.5))
+    p1 = Panels(p.lo, p.hi, p.axis, p.sign, p.electrode, np.ones(len(p)), np.ones(len(p)))
+    Ke, _ = maxwell_matrix(pe, 8)
+    K1, _ = maxwell_matrix(p1, 8)
+    assert np.allclose(Ke, 2.5 * K1, rtol=1e-10, atol=0)
+
+    def lopsided(s):
+        # two unequal electrodes on adjacent faces of a dielectric cube: no symmetry swaps them
+        rects = {(0, 1): [(0, (0.002, 0.006), (0.001, 0.009))], (1, 1): [(1, (0.003, 0.01), (0.0, 0.004))]}
+        K, _ = maxwell_matrix(_box((0, 0, 0), (0.01, 0.01, 0.01), s, eps=(3.0, 1.0), rects=rects), 2)
+        return abs(K[0, 1] - K[1, 0]) / abs(K[0, 1])
+
+    asym = [lopsided(PanelSettings(h=0.002, smallest=sm)) for sm in (4e-4, 1e-4)]
+    assert asym[0] < 0.02 and asym[1] < asym[0], asym
+
+def test_graded_nodes_contain_breaks_and_grade():
+    """Nodes pass through every breakpoint, start at ``smallest`` next to it, never exceed ``h``."""
+    s = PanelSettings(h=0.01, smallest=0.001)
+    x = graded_nodes([0.0, 0.015, 0.05], s, plain=[0.025])
+    for b in (0.0, 0.015, 0.025, 0.05):
+        assert np.any(np.isclose(x, b))
+    d = np.diff(x)
+    assert d.max() <= 0.01 + 1e-12
+    assert d[0] == pytest.approx(0.001)
+    i = np.flatnonzero(np.isclose(x, 0.015))[0]
+    assert d[i - 1] == pytest.approx(0.001) and d[i] == pytest.approx(0.001)
+    j = np.flatnonzero(np.isclose(x, 0.025))[0]
+    assert d[j] > 0.001 and d[j - 1] > 0.001  # no grading towards a plain line
+    with pytest.raises(ValueError):
+        PanelSettings(h=0.01, smallest=0.02)
+
+
+def test_rest_readouts_symmetric_pairs_and_layers():
+    """The arm's rest readouts from the BEM: pairs the square's symmetry makes equal agree to 1e-12;
+    the middle layers read below the end layers (the other layers' grounded electrodes are nearer)."""
+    r = rest_capacitances_bem(arm(), PanelSettings(h=0.08, smallest=0.004))
+    C = r.C_pF.reshape(4, 6)
+    adj, opp = C[:, [0, 2, 3, 5]], C[:, [1, 4]]
+    assert np.ptp(adj, axis=1).max() < 1e-12 * adj.max()
+    assert np.ptp(opp, axis=1).max() < 1e-12 * opp.max()
+    assert np.allclose(C[0], C[3], rtol=1e-12) and np.allclose(C[1], C[2], rtol=1e-12)
+    assert np.all(C[1] < C[0])
+    assert np.all(C > 0)
