@@ -200,6 +200,8 @@ class Discretisation(_Frozen):
     fastest within the accuracy target (``cfs-bench mechanics``, 0.22 %); the
     electrostatics default (``coarse``) is a compromise between time and error
     that the accuracy table does not yet justify (BENCHMARKS.md).
+    ``rest_anchor`` says where the absolute readouts' rest value comes from
+    (the calibrated readouts are the FEM's own in either case).
     """
 
     level: int = Field(0, ge=0, le=5)
@@ -215,6 +217,14 @@ class Discretisation(_Frozen):
         strict=True,
         description="integrate the volumetric energy bulk/2 (J-1)^2 of split laws at 2x2x2 Gauss "
         "(the rest at quadrature_order): removes volumetric locking of nearly incompressible laws",
+    )
+    # Our choice, measured (cfs-bench reference): the FEM's rest readouts read
+    # 2-13 % high at the affordable levels (first-order convergence), the
+    # boundary element rest state is within 0.2 % of the open-space value.
+    rest_anchor: Literal["bem", "none"] = Field(
+        "bem",
+        description="absolute readouts: 'bem' reports C = C_rest(BEM, open space) * C_h / C_h,rest, the "
+        "FEM's relative change on the boundary element rest value; 'none' reports the FEM's C_h",
     )
 
 

@@ -66,7 +66,8 @@ def bem_study(scene, h: float, deltas: list[float]) -> dict:
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = d1 / d2
     order = np.log2(np.abs(ratio))
-    step = d2 / (np.abs(ratio) - 1.0)  # Richardson: the remaining geometric tail
+    # Richardson: the geometric tail of the increments C[-1] - C[-2], C[-1] - C[-2] / ratio, ...
+    step = (C[-1] - C[-2]) / (np.abs(ratio) - 1.0)
     C_delta = C[-1] + step
     fine_h = _bem(scene, h / 2, deltas[-1], 2.0)
     fine_g = _bem(scene, h, deltas[-1], 1.5)

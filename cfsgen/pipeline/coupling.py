@@ -2,7 +2,13 @@
 
 Calibrated readouts follow the paper's Eq. 5, c = (C - C_rest) / C_rest, with
 C_rest from the same scene and discretisation (cached on disk by the
-electrostatics package).
+electrostatics package).  Absolute readouts are anchored to the open-space
+rest value of the boundary element solver unless the scene's
+``discretisation.rest_anchor`` is ``"none"``: C = C_rest,BEM (1 + c).  The
+FEM's own rest values read 2-13 % high at the levels an episode can afford
+(first-order convergence in the cell size), its relative changes c are
+accurate to a fraction of their range (``cfs-bench reference``,
+``cfs-bench accuracy``).
 """
 
 from __future__ import annotations
@@ -26,6 +32,17 @@ class FrameCapacitance:
         self.level = scene.discretisation.electrostatics_level
         self.solver = get_solver(scene, self.level)
         self.C_rest = rest_capacitances(scene, self.level)
+        self.C_open = None
+        if scene.discretisation.rest_anchor == "bem":
+            from cfsgen.solvers.bem.api import open_space_rest
+
+            self.C_open = open_space_rest(scene)
+
+    def anchored(self, C: np.ndarray) -> np.ndarray:
+        """Absolute readouts (same units as ``C``, F) of FEM readouts ``C`` (..., readout)."""
+        if self.C_open is None:
+            return C
+        return self.C_open * (C / self.C_rest)
 
     def __call__(self, rec: FrameResult):
         """Capacitance result (``.C`` in F, diagnostics) of one converged frame."""

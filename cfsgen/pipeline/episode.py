@@ -120,12 +120,21 @@ def run_episode(
         ds["node_reference"] = (("node", "component"), 1e3 * mech.field.X, {"units": "mm", "long_name": "reference position of the mechanics nodes"})
         ds["node_displacement"] = (("frame", "node", "component"), np.array(node_u), {"units": "mm"})
     if cap is not None:
-        C = np.array([c.C for c in caps]) * 1e12
-        C0 = cap.C_rest * 1e12
+        C_h = np.array([c.C for c in caps]) * 1e12
+        C0_h = cap.C_rest * 1e12
+        calibrated = (C_h - C0_h) / C0_h  # the FEM's own rest state: same discretisation (Eq. 5)
+        C, C0 = cap.anchored(C_h * 1e-12) * 1e12, cap.anchored(cap.C_rest) * 1e12
+        anchor = scene.discretisation.rest_anchor
+        if anchor == "bem":
+            how, how_rest = "open-space rest value (boundary elements) times the FEM's C_h / C_h,rest", "open space, boundary elements"
+        else:
+            how, how_rest = "finite elements, this discretisation", "finite elements, this discretisation"
         ds = ds.assign_coords({"readout": ("readout", np.arange(C.shape[1]))} | readout_coords(scene))
-        ds["capacitance"] = (("frame", "readout"), C, {"units": "pF", "long_name": "mutual capacitance C_ij"})
-        ds["capacitance_rest"] = ("readout", C0, {"units": "pF", "long_name": "C_ij at rest, same discretisation"})
-        ds["calibrated"] = (("frame", "readout"), (C - C0) / C0, {"units": "1", "long_name": "(C - C_rest) / C_rest (paper Eq. 5)"})
+        ds["capacitance"] = (("frame", "readout"), C, {"units": "pF", "long_name": f"mutual capacitance C_ij: {how}"})
+        ds["capacitance_rest"] = ("readout", C0, {"units": "pF", "long_name": f"C_ij at rest: {how_rest}"})
+        ds["capacitance_rest_fem"] = ("readout", C0_h, {"units": "pF", "long_name": "C_ij at rest, finite elements, this discretisation"})
+        ds["calibrated"] = (("frame", "readout"), calibrated, {"units": "1", "long_name": "(C - C_rest) / C_rest (paper Eq. 5), FEM rest state of the same discretisation"})
+        ds.attrs["rest_anchor"] = anchor
         ds["electrostatics_time"] = ("frame", np.array([c.timings.get("total", np.nan) for c in caps]), {"units": "s"})
         ds["min_jacobian_air"] = ("frame", np.array([c.min_j_air for c in caps]), {"units": "1", "long_name": "smallest det F of the air map"})
         ds.attrs["electrostatics_level"] = str(cap.level)
