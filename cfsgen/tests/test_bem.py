@@ -191,3 +191,38 @@ def test_rest_readouts_symmetric_pairs_and_layers():
     assert np.allclose(C[0], C[3], rtol=1e-12) and np.allclose(C[1], C[2], rtol=1e-12)
     assert np.all(C[1] < C[0])
     assert np.all(C > 0)
+
+
+def test_episode_readouts_anchored_to_the_open_space_rest_state(tmp_path, monkeypatch):
+    """Absolute readouts of an episode are the BEM rest value times the FEM's relative change.
+
+    With ``rest_anchor = "bem"`` (the default): ``capacitance_rest`` is the
+    open-space BEM value, ``capacitance / capacitance_rest - 1`` equals the
+    calibrated readout (which uses the FEM's own rest state, Eq. 5, so it
+    is the same as without anchoring), and ``capacitance_rest_fem`` keeps
+    the FEM's rest value, which at the ``fast`` level reads above the
+    open-space value (first-order convergence from above; cfs-bench
+    reference measures +5 % to +13 %).  With ``"none"`` the FEM values are
+    reported unchanged.
+    """
+    from cfsgen.config import Bending, Discretisation
+    from cfsgen.pipeline.episode import run_episode
+    from cfsgen.solvers.bem.api import open_space_rest
+
+    monkeypatch.setenv("CFSGEN_CACHE", str(tmp_path))
+    load = Bending(vx=0.0, vy=-2.0, frames=2)
+    out = {}
+    for anchor in ("bem", "none"):
+        sc = arm().model_copy(update={"discretisation": Discretisation(electrostatics_level="fast", rest_anchor=anchor)})
+        out[anchor] = run_episode(sc, load)
+    a, n = out["bem"], out["none"]
+    assert a.attrs["rest_anchor"] == "bem" and n.attrs["rest_anchor"] == "none"
+    C_open = open_space_rest(arm()) * 1e12  # cached by the episode: same numbers
+    assert np.allclose(a.capacitance_rest, C_open, rtol=1e-12)
+    assert np.allclose(a.capacitance / a.capacitance_rest - 1, a.calibrated, rtol=1e-10, atol=1e-14)
+    assert np.allclose(a.calibrated, n.calibrated, rtol=1e-12, atol=0)
+    assert np.allclose(n.capacitance_rest, n.capacitance_rest_fem, rtol=0, atol=0)
+    assert np.allclose(a.capacitance_rest_fem, n.capacitance_rest_fem, rtol=0, atol=0)
+    excess = a.capacitance_rest_fem / a.capacitance_rest - 1
+    assert np.all((excess > 0.03) & (excess < 0.2)), excess.values
+    assert len(list(tmp_path.glob("copen-arm-*.h5"))) == 1
