@@ -37,7 +37,7 @@ kernel); see :class:`AirMapInvertedError`.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -77,6 +77,16 @@ class AirMapSettings:
         0.7 / 0.35 passes at fast, draft, coarse and medium (smallest min
         det F 0.028, draft, twist_bend frame 13).
     min_j : smallest acceptable det F of an air cell (below it: error).
+    fallbacks : (curvature_margin, twist_margin) pairs tried in turn when the
+        map with the margins above inverts on a frame.  The map is a choice
+        of coordinates for the air (the pulled-back problem is the same
+        open-space problem for any valid map), so another valid map changes
+        the result only within the discretisation error; each frame records
+        which one it used.  Measured (fast level, the first 20 sampled
+        bending and 20 twist_bend episodes of seed 0 at the paper's ranges):
+        margins 0.7 / 0.35 invert 1 of 40 (bending 17, frame 37); 0.9 / 0.35
+        none (min det F 0.029); 0.5 inverts 3, 1.2 inverts 21, so the
+        response to the margin is not monotone and several are tried.
 
     """
 
@@ -86,6 +96,11 @@ class AirMapSettings:
     curvature_margin: float = 0.7
     twist_margin: float = 0.35
     min_j: float = 0.02
+    fallbacks: tuple[tuple[float, float], ...] = ((0.9, 0.35), (0.55, 0.35), (0.7, 0.5), (0.7, 0.25))
+
+    def variants(self) -> list["AirMapSettings"]:
+        """These settings, then one per fallback (the order in which a frame tries them)."""
+        return [self] + [replace(self, curvature_margin=c, twist_margin=t, fallbacks=()) for c, t in self.fallbacks]
 
 
 

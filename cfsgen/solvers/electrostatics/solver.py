@@ -45,6 +45,8 @@ class CapacitanceResult:
     timings : seconds spent in ``map`` (displacement sampling and air map),
         ``assembly``, ``factorisation``, ``solves`` and ``total``.
     level : the discretisation level's name.
+    air_map_variant : which air map the frame used: 0 the level's, k > 0 its
+        k-th fallback (:attr:`AirMapSettings.fallbacks`), -1 explicit positions.
     """
 
     pairs: tuple[tuple[int, int, int], ...]
@@ -56,6 +58,7 @@ class CapacitanceResult:
     dofs: int
     timings: dict[str, float] = field(default_factory=dict)
     level: str = ""
+    air_map_variant: int = 0
 
     @property
     def C_pF(self) -> np.ndarray:
@@ -110,6 +113,7 @@ class CapacitanceSolver:
         self.grid: EsGrid = build_grid(scene, self.level.grid)
         self.system = CondensedSystem(self.grid, outer=outer or self.level.outer)
         self.airmap = AirMap(self.grid, self.level.air, clamp=scene.geometry.clamp)
+        self._fallback_maps: dict[int, AirMap] = {}
         self.linear = make_solver(linear_solver, self.system.indptr, self.system.indices)
         self.pairs = tuple(scene.readout_pairs())
         if excite == "cover":
@@ -144,8 +148,17 @@ class CapacitanceSolver:
         return x, full
 
     def positions(self, displacement: Displacement | None) -> np.ndarray:
-        """Deformed positions of every mesh node (3, n_nodes), m."""
+        """Deformed positions of every mesh node (3, n_nodes), m, by the level's own air map."""
         return self.airmap.positions(displacement)
+
+    def _airmaps(self, k: int) -> AirMap:
+        """The k-th air map of :meth:`AirMapSettings.variants` (built on first use)."""
+        if k == 0:
+            return self.airmap
+        if k not in self._fallback_maps:
+            settings = self.level.air.variants()[k]
+            self._fallback_maps[k] = AirMap(self.grid, settings, clamp=self.scene.geometry.clamp)
+        return self._fallback_maps[k]
 
     def solve(self, displacement: Displacement | None = None, positions: np.ndarray | None = None) -> CapacitanceResult:
         """Capacitances of the body deformed by ``displacement`` (``None``: rest).
@@ -156,25 +169,37 @@ class CapacitanceSolver:
         Raises
         ------
         AirMapInvertedError
-            if an air cell's det F falls below the level's ``min_j``.
+            if an air cell's det F falls below the level's ``min_j`` with the
+            level's air map and with each of its fallbacks (tried in turn;
+            ``timings["map"]`` includes the attempts).
         """
         tm = {}
         t0 = time.perf_counter()
-        x = self.positions(displacement) if positions is None else np.asarray(positions, dtype=float)
-        t1 = time.perf_counter()
-        tm["map"] = t1 - t0
-        a = self.system.assemble(x)
-        t2 = time.perf_counter()
-        tm["assembly"] = t2 - t1
-        jmin_air = float(a.jmin[self._air_cells].min()) if self._air_cells.any() else np.inf
-        jmin_body = float(a.jmin[self._body_cells].min())
-        if jmin_air <= self.level.air.min_j:
+        variant, first_error = 0, None
+        while True:
+            if positions is None:
+                x = self._airmaps(variant).positions(displacement)
+            else:
+                x, variant = np.asarray(positions, dtype=float), -1
+            t1 = time.perf_counter()
+            a = self.system.assemble(x)
+            t2 = time.perf_counter()
+            jmin_air = float(a.jmin[self._air_cells].min()) if self._air_cells.any() else np.inf
+            if jmin_air > self.level.air.min_j:
+                break
             bad = np.nonzero(self._air_cells & (a.jmin <= self.level.air.min_j))[0]
-            raise AirMapInvertedError(
-                f"air map inverted: min det F = {jmin_air:.3g} in {bad.size} air cells "
-                f"(threshold {self.level.air.min_j}); first at reference "
-                f"{self.grid.mesh.p[:, self.grid.mesh.t[:, bad[0]]].mean(axis=1).round(4).tolist()} m"
-            )
+            msg = (f"air map inverted: min det F = {jmin_air:.3g} in {bad.size} air cells "
+                   f"(threshold {self.level.air.min_j}); first at reference "
+                   f"{self.grid.mesh.p[:, self.grid.mesh.t[:, bad[0]]].mean(axis=1).round(4).tolist()} m")
+            first_error = first_error or msg
+            variant += 1
+            if positions is not None or variant > len(self.level.air.fallbacks):
+                tried = "" if positions is not None else f" (and with all {len(self.level.air.fallbacks)} fallback margins)"
+                raise AirMapInvertedError(first_error + tried)
+            log.info("frame's air map inverted (%s); trying fallback %d", msg, variant)
+        tm["map"] = t1 - t0
+        tm["assembly"] = t2 - t1
+        jmin_body = float(a.jmin[self._body_cells].min())
         if jmin_body <= 0:
             raise AirMapInvertedError(f"body cell inverted: min det F = {jmin_body:.3g}")
         self.linear.factorize(a.kdata)
@@ -200,4 +225,5 @@ class CapacitanceSolver:
             dofs=self.dofs,
             timings=tm,
             level=self.level.name,
+            air_map_variant=variant,
         )
