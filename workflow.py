@@ -97,6 +97,9 @@ class WorkflowConfig(BaseModel):
 #: Named presets; "ci" is the small configuration that CI runs end to end.
 PRESETS: dict[str, dict] = {
     "paper": {},
+    # the paper's datasets and models at the "fast" electrostatics level
+    # (configs/arm-fast.toml): about an hour of simulation on 2 cores
+    "paper-fast": {"scene_config": "configs/arm-fast.toml", "out": "data-fast", "runs": "runs-fast"},
     "ci": {
         "out": "build/ci/data",
         "runs": "build/ci/runs",

@@ -15,16 +15,19 @@ the symbolic analysis done once), :mod:`.airmap`, :mod:`.levels`,
 :mod:`.solver`, :mod:`.api` (entry points, rest-state cache),
 :mod:`.standin` (analytic deformations for tests and benchmarks).
 
-Measured status (``cfs-bench capacitance``, ``cfs-bench airmap``,
-``cfs-bench accuracy``; BENCHMARKS.md): the absorbing condition at 3 m costs
-< 0.02 % against 6 m; the air map stays valid on all frames of the paper's
-arm episodes (bending, twist_bend to 89 deg, twist_elongate) and the
-actuator's inflation at the levels fast to medium; the absolute readouts
-converge slowly and not yet demonstrably (uniform refinement: observed
-order 0.19, 3.3 % from the default level to the finest), so no level is
-shown to be within 1 % of the open-space value, while calibrated readouts
-c = C / C_rest - 1 of the default level match the fine level's within
-0.6 % of the largest readout range.
+Measured status (``cfs-bench capacitance``, ``cfs-bench reference``,
+``cfs-bench airmap``, ``cfs-bench accuracy``; BENCHMARKS.md): the absorbing
+condition at 3 m costs < 0.02 % against 6 m; the air map stays valid on all
+frames of the paper's arm episodes (bending, twist_bend to 89 deg,
+twist_elongate) and the actuator's inflation at the levels fast to medium,
+with fallback margins for frames where it inverts; against the boundary
+element reference (:mod:`cfsgen.solvers.bem`, open space exactly, 0.2 %)
+the rest readouts converge at first order and read high (arm: +5.1 % at
+the default level, +2.4 % at "fine"), so no level is within 1 %, while
+calibrated readouts c = C / C_rest - 1 of the default level match the fine
+level's within 0.6 % of the largest readout range.  Episodes therefore
+anchor absolute readouts to the boundary element rest value
+(:mod:`cfsgen.pipeline.coupling`).
 """
 
 from __future__ import annotations

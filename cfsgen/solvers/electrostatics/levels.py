@@ -2,9 +2,11 @@
 
 A level fixes the electrostatic mesh (body cell sizes, electrode-edge
 grading, air shells, outer distance), the outer condition and the air map.
-The presets are our choice and are measured by ``python -m
-cfsgen.bench.capacitance`` (error against the open-space converged value and
-time per frame); every value can be overridden by passing an :class:`EsLevel`.
+The presets are our choice and are measured by ``cfs-bench capacitance``
+(time per frame, truncation) and ``cfs-bench reference`` (error against the
+boundary element open-space value: +12.5 % fast, +6.9 % draft, +5.1 %
+coarse, +3.2 % medium, +2.4 % fine for the arm's adjacent pairs); every
+value can be overridden by passing an :class:`EsLevel`.
 
 Arm-like scenes (a solid bar) scale everything with one length ``h``: body
 cells ``h`` across and ``2 h`` along the bar, grid lines at ``0.2 h`` and
