@@ -9,7 +9,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "atomic_write_text", "write_json"]
+__all__ = ["atomic_path", "atomic_write_text", "write_json", "cached_array"]
 
 
 @contextmanager
@@ -44,3 +44,33 @@ def atomic_write_text(target: str | Path, text: str) -> None:
 def write_json(obj, target: str | Path, indent: int = 2) -> None:
     """``obj`` as JSON in ``target``, atomically (numpy scalars written as floats)."""
     atomic_write_text(target, json.dumps(obj, indent=indent, default=float))
+
+
+def cached_array(path: str | Path, compute, use_cache: bool = True):
+    """The array ``C`` stored in the HDF5 file ``path``, or ``compute()``'s, then stored.
+
+    ``compute()`` returns ``(C, datasets, attrs)``: the array (F), further
+    datasets and file attributes to store beside it.  The file is written
+    atomically; an unreadable one is recomputed (with a warning).
+    """
+    import logging
+
+    import h5py
+    import numpy as np
+
+    path = Path(path)
+    if use_cache and path.exists():
+        try:
+            with h5py.File(path, "r") as f:
+                return np.asarray(f["C"])
+        except (OSError, KeyError):
+            logging.getLogger(__name__).warning("unreadable cache %s; recomputing", path)
+    C, datasets, attrs = compute()
+    if use_cache:
+        with atomic_path(path, suffix=".h5") as tmp, h5py.File(tmp, "w") as f:
+            f["C"] = C
+            f["C"].attrs["units"] = "F"
+            for k, v in datasets.items():
+                f[k] = v
+            f.attrs.update(attrs)
+    return C

@@ -7,7 +7,14 @@ import pytest
 from scipy.integrate import dblquad
 
 from cfsgen.scenes import actuator, arm
-from cfsgen.solvers.bem.panels import Panels, PanelSettings, _box_faces, _face_panels, build_panels, graded_nodes
+from cfsgen.solvers.bem.panels import (
+    Panels,
+    PanelSettings,
+    _box_faces,
+    _face_panels,
+    build_panels,
+    graded_nodes,
+)
 from cfsgen.solvers.bem.rectangle import panel_integrals, panel_integrals_numpy
 from cfsgen.solvers.bem.solver import EPS0, maxwell_matrix, rest_capacitances_bem
 from cfsgen.solvers.bem.symmetry import mirror_axes, panel_symmetry

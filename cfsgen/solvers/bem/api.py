@@ -13,17 +13,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import logging
 from pathlib import Path
 
 import numpy as np
 
 from cfsgen.config import Scene
-from cfsgen.io import atomic_path
+from cfsgen.io import cached_array
 from cfsgen.solvers.bem.panels import PanelSettings
 from cfsgen.solvers.bem.solver import rest_capacitances_bem
-
-log = logging.getLogger(__name__)
 
 __all__ = ["BEM_VERSION", "default_panels", "open_space_rest"]
 
@@ -77,28 +74,16 @@ def open_space_rest(
     (``cfs-bench reference``).  Cached on disk (``$CFSGEN_CACHE``) by the
     geometry, electrodes, permittivity and panels.
     """
-    import h5py
-
     from cfsgen.solvers.electrostatics.api import cache_dir
 
     s = settings or default_panels(scene)
     path = Path(directory or cache_dir()) / f"copen-{scene.name}-{_key(scene, s)}.h5"
-    if use_cache and path.exists():
-        try:
-            with h5py.File(path, "r") as f:
-                return np.asarray(f["C"])
-        except (OSError, KeyError):
-            log.warning("unreadable open-space cache %s; recomputing", path)
-    coarse = rest_capacitances_bem(scene, PanelSettings(h=s.h, smallest=2 * s.smallest, growth=s.growth))
-    fine = rest_capacitances_bem(scene, s)
-    C = 1e-12 * (2.0 * fine.C_pF - coarse.C_pF)
-    if use_cache:
-        with atomic_path(path, suffix=".h5") as tmp:
-            with h5py.File(tmp, "w") as f:
-                f["C"] = C
-                f["C"].attrs["units"] = "F"
-                f["pairs"] = np.asarray(scene.readout_pairs())
-                f.attrs["scene"] = scene.name
-                f.attrs["panels"] = fine.panels
-                f.attrs["settings"] = json.dumps([s.h, s.smallest, s.growth])
-    return C
+
+    def compute():
+        coarse = rest_capacitances_bem(scene, PanelSettings(h=s.h, smallest=2 * s.smallest, growth=s.growth))
+        fine = rest_capacitances_bem(scene, s)
+        C = 1e-12 * (2.0 * fine.C_pF - coarse.C_pF)
+        attrs = {"scene": scene.name, "panels": fine.panels, "settings": json.dumps([s.h, s.smallest, s.growth])}
+        return C, {"pairs": np.asarray(scene.readout_pairs())}, attrs
+
+    return cached_array(path, compute, use_cache)

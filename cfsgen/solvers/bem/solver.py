@@ -43,7 +43,12 @@ import scipy.linalg as sla
 from cfsgen.config import Scene
 from cfsgen.solvers.bem.panels import Panels, PanelSettings, build_panels
 from cfsgen.solvers.bem.rectangle import folded_system
-from cfsgen.solvers.bem.symmetry import Symmetry, mirror_axes, panel_symmetry, trivial_symmetry
+from cfsgen.solvers.bem.symmetry import (
+    Symmetry,
+    mirror_axes,
+    panel_symmetry,
+    trivial_symmetry,
+)
 
 log = logging.getLogger(__name__)
 

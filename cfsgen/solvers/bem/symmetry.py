@@ -41,7 +41,7 @@ def mirror_axes(scene: Scene) -> tuple[int, ...]:
         if ch is not None and not (_close(ch.lo[a] - c[a], c[a] - ch.hi[a])):
             continue
 
-        def image(e):
+        def image(e, a=a):
             face, s, z = e.face, e.s, e.z
             if a == 2:
                 z = (2 * c[2] - z[1], 2 * c[2] - z[0])

@@ -12,13 +12,13 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from cfsgen.config import Scene, config_hash
+from cfsgen.io import cached_array
 from cfsgen.solvers.electrostatics.airmap import Displacement
 from cfsgen.solvers.electrostatics.levels import EsLevel, resolve_level
 from cfsgen.solvers.electrostatics.solver import CapacitanceResult, CapacitanceSolver
@@ -99,34 +99,13 @@ def rest_capacitances(
     directory: str | Path | None = None,
 ) -> np.ndarray:
     """C_rest (F) of every readout of ``scene`` at ``level``, computed once and cached on disk."""
-    import h5py
-
     lev = resolve_level(scene, level)
     path = Path(directory or cache_dir()) / f"crest-{scene.name}-{config_hash(scene)}-{level_key(lev)}.h5"
-    if use_cache and path.exists():
-        try:
-            with h5py.File(path, "r") as f:
-                return np.asarray(f["C"])
-        except (OSError, KeyError):
-            log.warning("unreadable rest-state cache %s; recomputing", path)
-    res = capacitances(scene, None, lev)
-    if use_cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".h5.tmp")
-        os.close(fd)
-        try:
-            with h5py.File(tmp, "w") as f:
-                f["C"] = res.C
-                f["C"].attrs["units"] = "F"
-                f["pairs"] = np.asarray(res.pairs)
-                f.attrs["scene"] = scene.name
-                f.attrs["config_hash"] = config_hash(scene)
-                f.attrs["level"] = json.dumps(asdict(lev), default=str)
-                f.attrs["dofs"] = res.dofs
-            with h5py.File(tmp, "r") as f:  # verify before moving into place
-                assert f["C"].shape == res.C.shape
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    return res.C
+
+    def compute():
+        res = capacitances(scene, None, lev)
+        attrs = {"scene": scene.name, "config_hash": config_hash(scene),
+                 "level": json.dumps(asdict(lev), default=str), "dofs": res.dofs}
+        return res.C, {"pairs": np.asarray(res.pairs)}, attrs
+
+    return cached_array(path, compute, use_cache)
