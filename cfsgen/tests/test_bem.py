@@ -233,3 +233,21 @@ def test_episode_readouts_anchored_to_the_open_space_rest_state(tmp_path, monkey
     excess = a.capacitance_rest_fem / a.capacitance_rest - 1
     assert np.all((excess > 0.03) & (excess < 0.2)), excess.values
     assert len(list(tmp_path.glob("copen-arm-*.h5"))) == 1
+
+
+def test_anchor_panels_fit_the_memory_limit(monkeypatch):
+    """The anchoring solve coarsens its smallest panel until the dense matrices fit CFSGEN_BEM_MAX_GB.
+
+    The built-in scenes fit the default 4 GB unchanged (about 1.4 GB thanks
+    to their symmetry); a tight limit doubles the smallest panel as often as
+    needed, and the result fits.
+    """
+    from cfsgen.solvers.bem.api import _fit_memory, _matrix_bytes, default_panels
+
+    sc = arm()
+    s = default_panels(sc)
+    assert _fit_memory(sc, s) == s
+    monkeypatch.setenv("CFSGEN_BEM_MAX_GB", "0.2")
+    t = _fit_memory(sc, s)
+    assert t.smallest >= 2 * s.smallest and t.h == s.h
+    assert _matrix_bytes(sc, t) <= 0.2e9

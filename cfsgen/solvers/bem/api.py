@@ -13,14 +13,20 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from cfsgen.config import Scene
 from cfsgen.io import cached_array
-from cfsgen.solvers.bem.panels import PanelSettings
+from cfsgen.solvers.bem.panels import PanelSettings, build_panels
 from cfsgen.solvers.bem.solver import rest_capacitances_bem
+from cfsgen.solvers.bem.symmetry import mirror_axes
+
+log = logging.getLogger(__name__)
 
 __all__ = ["BEM_VERSION", "default_panels", "open_space_rest"]
 
@@ -46,6 +52,32 @@ def default_panels(scene: Scene) -> PanelSettings:
         h = min(h, 2.0 / 3.0 * min(walls))
     narrowest = min(min(e.s[1] - e.s[0], e.z[1] - e.z[0]) for e in scene.electrodes)
     return PanelSettings(h=h, smallest=narrowest / 500.0, growth=2.0)
+
+
+def _matrix_bytes(scene: Scene, s: PanelSettings) -> float:
+    """Bytes of the dense class matrices of one solve with panels ``s``."""
+    axes = mirror_axes(scene)
+    centre = scene.geometry.body.centre
+    n = len(build_panels(scene, s, {a: centre[a] for a in axes}))
+    return 8.0 * n * n / 2 ** len(axes)
+
+
+def _fit_memory(scene: Scene, s: PanelSettings) -> PanelSettings:
+    """``s``, with its smallest panel doubled until the dense matrices fit ``$CFSGEN_BEM_MAX_GB`` (default 4).
+
+    The built-in scenes are mirror-symmetric and need about 1.4 GB; a scene
+    without symmetry needs 8x more at the same panels, and then gets coarser
+    edge panels (a warning says so: the first-order error in the smallest
+    panel grows, partly removed by the extrapolation).
+    """
+    limit = float(os.environ.get("CFSGEN_BEM_MAX_GB", "4")) * 1e9
+    out = s
+    while _matrix_bytes(scene, out) > limit and out.smallest * 2 <= out.h:
+        out = replace(out, smallest=2 * out.smallest)
+    if out != s:
+        log.warning("open-space rest state: smallest panel %.3g m instead of %.3g m to fit %.1f GB "
+                    "(CFSGEN_BEM_MAX_GB); expect a larger error than 0.2 %%", out.smallest, s.smallest, limit / 1e9)
+    return out
 
 
 def _key(scene: Scene, s: PanelSettings) -> str:
@@ -78,6 +110,8 @@ def open_space_rest(
 
     s = settings or default_panels(scene)
     path = Path(directory or cache_dir()) / f"copen-{scene.name}-{_key(scene, s)}.h5"
+
+    s = _fit_memory(scene, s)
 
     def compute():
         coarse = rest_capacitances_bem(scene, PanelSettings(h=s.h, smallest=2 * s.smallest, growth=s.growth))
