@@ -26,9 +26,10 @@ excitations.  Integrals are exact (closed forms of :mod:`.rectangle`), so the
 only discretisation error is the piecewise-constant charge; it is measured
 by refining the panels (``cfs-bench reference``).
 
-Memory and time grow as n^2 and n^3 (n panels): about 2.1 GB and a minute
-for n = 16,000 on this 2-core machine.  For reference values of the rest
-state, not for episodes.
+Memory and time grow as n^2 / 2^m and n^3 / 4^m (n panels, m mirror
+symmetries of :mod:`.symmetry`): the arm's 37,200 panels (m = 3) take 1.4 GB
+and 12 s on this 2-core machine, 16,000 panels without symmetry 2 GB and
+35 s.  For the rest state (a box), not for episodes.
 """
 
 from __future__ import annotations
