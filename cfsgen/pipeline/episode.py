@@ -120,10 +120,10 @@ def run_episode(
         ds["node_reference"] = (("node", "component"), 1e3 * mech.field.X, {"units": "mm", "long_name": "reference position of the mechanics nodes"})
         ds["node_displacement"] = (("frame", "node", "component"), np.array(node_u), {"units": "mm"})
     if cap is not None:
-        C_h = np.array([c.C for c in caps]) * 1e12
-        C0_h = cap.C_rest * 1e12
+        C_fem = np.array([c.C for c in caps])  # F
+        C_h, C0_h = C_fem * 1e12, cap.C_rest * 1e12
         calibrated = (C_h - C0_h) / C0_h  # the FEM's own rest state: same discretisation (Eq. 5)
-        C, C0 = cap.anchored(C_h * 1e-12) * 1e12, cap.anchored(cap.C_rest) * 1e12
+        C, C0 = cap.anchored(C_fem) * 1e12, cap.anchored(cap.C_rest) * 1e12
         anchor = scene.discretisation.rest_anchor
         if anchor == "bem":
             how, how_rest = "open-space rest value (boundary elements) times the FEM's C_h / C_h,rest", "open space, boundary elements"
