@@ -198,14 +198,22 @@ class Discretisation(_Frozen):
     capacitance solver's preset (see :mod:`cfsgen.solvers.electrostatics.levels`).
     Both defaults are our choice.  The mechanics default (level 0) is the
     fastest within the accuracy target (``cfs-bench mechanics``, 0.22 %); the
-    electrostatics default (``coarse``) is a compromise between time and error
-    that the accuracy table does not yet justify (BENCHMARKS.md).
+    electrostatics default (``fast``) is the fastest level within the tip
+    (0.5 %) and raw-readout (1 %) targets once absolute readouts are anchored
+    to the open-space rest value (``rest_anchor = "bem"``: 0.13 % from the
+    anchored ``fine`` level on the paper's bending example).  No level below
+    the reference meets the third target, 2 % of *each* readout's range for
+    calibrated readouts (``fast`` 76 %, ``coarse`` 29 %, ``medium`` 7.7 %,
+    set by the opposite pairs whose range is 5e-4), so that target does not
+    single out a level; ``fast`` is within it for the median readout (1.4 %)
+    and within 1.5 % of the largest range, and runs the paper's datasets in
+    1.5 h instead of 12 h (BENCHMARKS.md, "Run time against error").
     ``rest_anchor`` says where the absolute readouts' rest value comes from
     (the calibrated readouts are the FEM's own in either case).
     """
 
     level: int = Field(0, ge=0, le=5)
-    electrostatics_level: str = "default"
+    electrostatics_level: str = Field("fast", description="electrostatics preset: lean, fast, draft, coarse, medium, fine, finest")
     cells_xy: int | None = Field(None, ge=1)
     cells_z: int | None = Field(None, ge=1)
     quadrature_order: int = Field(5, ge=3, le=9, description="exact polynomial degree")
@@ -226,6 +234,14 @@ class Discretisation(_Frozen):
         description="absolute readouts: 'bem' reports C = C_rest(BEM, open space) * C_h / C_h,rest, the "
         "FEM's relative change on the boundary element rest value; 'none' reports the FEM's C_h",
     )
+
+    @field_validator("electrostatics_level")
+    @classmethod
+    def _known_level(cls, v: str) -> str:
+        # imported here: the levels module imports this one
+        from cfsgen.solvers.electrostatics.levels import check_level_name
+
+        return check_level_name(v)
 
 
 # ------------------------------------------------------------ episode families

@@ -5,7 +5,10 @@ mechanics level is run through all frames and every electrostatics level on
 a few sampled frames.  Errors are against the finest level of each solver:
 
 * tip displacement (arm) or chamber volume (actuator), relative;
-* raw readouts C, the largest relative error over readouts and frames;
+* raw readouts C, the largest relative error over readouts and frames: as
+  episodes report them (``rest_anchor = "bem"``, the default: the FEM's
+  relative change on the boundary element open-space rest value, see
+  :mod:`cfsgen.pipeline.coupling`), and the FEM's own values for comparison;
 * calibrated readouts c, the largest error as a fraction of that readout's
   range over the episode (the accuracy that perception cares about).
 
@@ -51,7 +54,7 @@ def _quantity(scene: Scene, rec) -> np.ndarray:
     return np.array([rec.chamber_volume]) if scene.geometry.chamber is not None else rec.tip_displacement
 
 
-def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("coarse", "default", "medium", "fine"), frames=None) -> dict:
+def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "draft", "coarse", "medium", "fine"), frames=None) -> dict:
     """Measure every level; the electrostatics sweep uses the finest mechanics level's deformation."""
     from cfsgen.solvers.electrostatics import get_solver, rest_capacitances
 
@@ -103,13 +106,23 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("coarse", 
                 "maxrss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             }
         )
+    anchor = base.discretisation.rest_anchor
+    C_open = None
+    if anchor == "bem":
+        from cfsgen.solvers.bem.api import open_space_rest
+
+        C_open = 1e12 * open_space_rest(base)
     refC = np.array(es_rows[-1]["C_pF"])
     refc = np.array(es_rows[-1]["calibrated"])
     span = np.ptp(np.vstack([np.zeros(refc.shape[1]), refc]), axis=0)
     for r in es_rows:
         C = np.array(r["C_pF"])
         c = np.array(r["calibrated"])
-        r["err_raw"] = float(np.max(np.abs(C - refC) / np.abs(refC)))
+        r["err_raw_fem"] = float(np.max(np.abs(C - refC) / np.abs(refC)))
+        # what an episode reports: C_open (1 + c) (or the FEM's C without the anchor)
+        r["err_raw"] = r["err_raw_fem"] if C_open is None else float(np.max(np.abs(c - refc) / (1.0 + refc)))
+        r["readouts_within_calibrated_target"] = int(np.sum(np.max(np.abs(c - refc), axis=0) <= TARGETS["calibrated"] * span))
+        r["err_calibrated_median_readout"] = float(np.median(np.max(np.abs(c - refc), axis=0) / np.maximum(span, 1e-300)))
         r["err_calibrated"] = float(np.max(np.abs(c - refc) / np.maximum(span, 1e-300)))
         # the same error against the largest readout range: readouts that
         # hardly move (opposite pairs in bending, range ~1e-3 of C) dominate
@@ -132,6 +145,8 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("coarse", 
         "mechanics": mech_rows,
         "electrostatics": es_rows,
         "chosen": {"mechanics_level": default_mech, "electrostatics_level": default_es},
+        "rest_anchor": anchor,
+        "C_open_pF": None if C_open is None else C_open.tolist(),
         "note": "errors against the finest level of each solver; the electrostatics sweep runs on the finest mechanics",
     }
 
@@ -141,13 +156,15 @@ def format_table(res: dict) -> str:
     out = [f"scene {res['scene']}, frames {res['frames']}", "", f"| mechanics level | dofs | ms/frame | Newton | err {q} | peak RSS (MB) |", "|---|---|---|---|---|---|"]
     for r in res["mechanics"]:
         out.append(f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.1f} | {r['newton_mean']:.2f} | {100 * r['err_tip']:.3f} % | {r['maxrss_MB']:.0f} |")
-    out += ["", "| electrostatics level | dofs | ms/frame | assembly / factorisation / solves (ms) | err raw C | err calibrated (of range) | (of largest range) | err C_rest | peak RSS (MB) |", "|---|---|---|---|---|---|---|---|---|"]
+    raw = "err raw C (anchored)" if res.get("rest_anchor") == "bem" else "err raw C"
+    out += ["", f"| electrostatics level | dofs | ms/frame | assembly / factorisation / solves (ms) | {raw} | err raw C (FEM's own) | err calibrated (of range) | readouts within 2 % | (median readout) | (of largest range) | err C_rest (FEM) | peak RSS (MB) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in res["electrostatics"]:
         t = r["timings_ms"]
         parts = " / ".join(f"{t.get(k, float('nan')):.0f}" for k in ("assembly", "factorisation", "solves"))
         out.append(
-            f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.0f} | {parts} | {100 * r['err_raw']:.2f} % | "
-            f"{100 * r['err_calibrated']:.2f} % | {100 * r.get('err_calibrated_of_largest_range', float('nan')):.2f} % | "
+            f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.0f} | {parts} | {100 * r['err_raw']:.2f} % | {100 * r['err_raw_fem']:.2f} % | "
+            f"{100 * r['err_calibrated']:.2f} % | {r['readouts_within_calibrated_target']}/{len(r['C_rest_pF'])} | "
+            f"{100 * r['err_calibrated_median_readout']:.2f} % | {100 * r.get('err_calibrated_of_largest_range', float('nan')):.2f} % | "
             f"{100 * r['err_rest']:.2f} % | {r['maxrss_MB']:.0f} |"
         )
     c = res["chosen"]
@@ -165,7 +182,10 @@ def plot(res: dict, path: str | Path) -> None:
     m = res["mechanics"]
     e = res["electrostatics"]
     ax.loglog([r["ms_per_frame"] for r in m], [max(r["err_tip"], 1e-7) for r in m], "o-", label="mechanics: tip / volume")
-    ax.loglog([r["ms_per_frame"] for r in e], [max(r["err_raw"], 1e-7) for r in e], "s-", label="electrostatics: raw C")
+    anchored = " (anchored)" if res.get("rest_anchor") == "bem" else ""
+    ax.loglog([r["ms_per_frame"] for r in e], [max(r["err_raw"], 1e-7) for r in e], "s-", label=f"electrostatics: raw C{anchored}")
+    if anchored:
+        ax.loglog([r["ms_per_frame"] for r in e], [max(r["err_raw_fem"], 1e-7) for r in e], "s:", label="electrostatics: raw C (FEM's own)")
     ax.loglog([r["ms_per_frame"] for r in e], [max(r["err_calibrated"], 1e-7) for r in e], "^-", label="electrostatics: calibrated (of range)")
     for r in m:
         ax.annotate(str(r["level"]), (r["ms_per_frame"], max(r["err_tip"], 1e-7)), fontsize=7)

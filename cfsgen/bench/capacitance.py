@@ -1,6 +1,6 @@
 """Benchmark of the capacitance solver: rest readouts vs level, truncation costs, time per frame.
 
-    python -m cfsgen.bench.capacitance [--json out.json] [--levels coarse,default,medium,fine]
+    python -m cfsgen.bench.capacitance [--json out.json] [--levels coarse,medium,fine,finest]
 
 Prints, for the arm and the actuator, the rest readouts (pF) at each level
 with dofs and time per frame; the open-space converged values (Richardson

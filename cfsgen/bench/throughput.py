@@ -4,6 +4,7 @@
 
     python -m cfsgen.bench.throughput                       # arm, 40 frames, 2 episodes per worker
     python -m cfsgen.bench.throughput --frames 3 --no-capacitance --out /tmp/t.json
+    python -m cfsgen.bench.throughput --from-run data/arm/bending data/arm/twist_bend
 
 Each measurement runs a fresh batch (:func:`cfsgen.pipeline.batch.run_batch`,
 the engine of ``cfs-gen``) of the same episodes (same seed) in a temporary
@@ -13,6 +14,10 @@ set-up), and ``steady fps`` is frames over the summed per-episode times
 divided by the number of workers (what a long batch approaches).  The
 projection of the paper's datasets (300 bending + 298 twist_bend episodes of
 40 frames) uses the steady rate of each family plus the measured start-up.
+
+``--from-run`` measures nothing: it reports the wall time and frames per
+second of finished ``cfs-gen`` runs from their manifests (each episode
+records when it finished and how long it took), e.g. the paper's datasets.
 
 The machine is shared (2 cores, other jobs running), so the figures are
 noisy: repeat a measurement before drawing conclusions from a few percent.
@@ -31,7 +36,7 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["measure", "project", "main", "PAPER_EPISODES"]
+__all__ = ["measure", "project", "recorded_run", "main", "PAPER_EPISODES"]
 
 #: The paper's datasets: episodes of each family, 40 frames each.
 PAPER_EPISODES = {"bending": 300, "twist_bend": 298}
@@ -93,6 +98,56 @@ def project(rows: list[dict], workers: int) -> dict:
     return {"workers": workers, "per_family_s": parts, "total_s": total, "total_h": total / 3600}
 
 
+def recorded_run(folder: str | Path) -> dict:
+    """Wall time and frames per second of a finished ``cfs-gen`` run, from its manifest.
+
+    The wall time spans the first episode's start (its finish time minus its
+    duration) to the last one's finish, so it counts only episodes this
+    manifest still records as done; the per-worker cost is the summed episode
+    time over frames.  Times in s.
+    """
+    from datetime import datetime
+
+    path = Path(folder) / "manifest.json"
+    m = json.loads(path.read_text())
+    done = [e for e in m["episodes"].values() if e["state"] == "done"]
+    failed = sum(e["state"] == "failed" for e in m["episodes"].values())
+    if not done:
+        raise ValueError(f"{path}: no finished episode")
+    timed = [e for e in done if e.get("updated")]  # finish times (a rerun that skipped one keeps its record)
+    if not timed:
+        raise ValueError(f"{path}: no finished episode records when it finished")
+    end = [datetime.fromisoformat(e["updated"].replace("Z", "+00:00")).timestamp() for e in timed]
+    start = min(t - e["wall_s"] for t, e in zip(end, timed))
+    wall = max(end) - start
+    frames = sum(int(e["frames"]) for e in done)
+    run = m.get("run", {})
+    disc = run.get("scene_config", {}).get("discretisation", {})
+    return {
+        "folder": str(folder),
+        "family": run.get("family"),
+        "episodes": len(done),
+        "failed": int(failed),
+        "frames": frames,
+        "wall_s": wall,
+        "fps": frames / wall if wall > 0 else float("nan"),
+        "seconds_per_frame_per_worker": sum(e["wall_s"] for e in done) / frames,
+        "electrostatics_level": disc.get("electrostatics_level") if run.get("capacitance") else None,
+        "first_start": datetime.fromtimestamp(start).astimezone().isoformat(timespec="seconds"),
+    }
+
+
+def _recorded_table(runs: list[dict]) -> str:
+    head = f"{'family':11s} {'ES level':>8s} {'episodes':>8s} {'failed':>6s} {'frames':>6s} {'wall s':>8s} {'fps':>7s} {'s/frame/worker':>14s}"
+    lines = [head, "-" * len(head)]
+    for r in runs:
+        lines.append(f"{r['family']!s:11s} {r['electrostatics_level']!s:>8s} {r['episodes']:8d} {r['failed']:6d} {r['frames']:6d} "
+                     f"{r['wall_s']:8.0f} {r['fps']:7.2f} {r['seconds_per_frame_per_worker']:14.3f}")
+    total = sum(r["wall_s"] for r in runs)
+    lines.append(f"total: {sum(r['frames'] for r in runs)} frames in {total:.0f} s ({total / 60:.1f} min)")
+    return "\n".join(lines)
+
+
 def _table(rows: list[dict], projections: list[dict]) -> str:
     head = f"{'family':11s} {'workers':>7s} {'episodes':>8s} {'frames':>6s} {'failed':>6s} {'wall s':>8s} {'fps':>7s} {'steady fps':>10s} {'s/frame/worker':>14s}"
     lines = [head, "-" * len(head)]
@@ -113,6 +168,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description="Throughput of cfs-gen with 1 and 2 workers.")
     ap.add_argument("--scene", default="arm")
     ap.add_argument("--level", type=int, default=None, help="mechanics level (default: the scene's)")
+    ap.add_argument("--es-level", default=None, help="electrostatics level (default: the scene's)")
     ap.add_argument("--frames", type=int, default=None, help="frames per episode (default 40, the paper's)")
     ap.add_argument("--episodes-per-worker", type=int, default=2)
     ap.add_argument("--workers", default="1,2", help="comma-separated worker counts")
@@ -120,16 +176,32 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--no-capacitance", action="store_true", help="mechanics only")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("bench-results/throughput.json"))
+    ap.add_argument("--from-run", nargs="+", type=Path, metavar="DIR",
+                    help="report finished cfs-gen runs (folders holding manifest.json) instead of measuring")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.from_run:
+        for d in args.from_run:
+            if not (d / "manifest.json").is_file():
+                ap.error(f"--from-run: {d} holds no manifest.json (expected a cfs-gen run folder such as data/arm/bending)")
+        runs = [recorded_run(d) for d in args.from_run]
+        print(_recorded_table(runs))
+        record = {"benchmark": "throughput-recorded", "cpu_count": os.cpu_count(), "runs": runs,
+                  "command": "python -m cfsgen.bench.throughput " + " ".join(argv if argv is not None else sys.argv[1:])}
+        _write(args.out, record)
+        return record
 
     from cfsgen.config import Discretisation
     from cfsgen.scenes import builtin_scene
 
     scene = builtin_scene(args.scene)
-    if args.level is not None:
-        scene = scene.model_copy(update={"discretisation": Discretisation.model_validate(
-            {**scene.discretisation.model_dump(), "level": args.level})})
+    changes = {k: v for k, v in (("level", args.level), ("electrostatics_level", args.es_level)) if v is not None}
+    if changes:
+        try:
+            disc = Discretisation.model_validate({**scene.discretisation.model_dump(), **changes})
+        except ValueError as e:
+            ap.error(str(e))
+        scene = scene.model_copy(update={"discretisation": disc})
     workers = [int(w) for w in args.workers.split(",")]
     rows = []
     for fam in args.families.split(","):
@@ -152,12 +224,17 @@ def main(argv: list[str] | None = None) -> dict:
         "rows": rows,
         "projections": projections,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    tmp.write_text(json.dumps(record, indent=1))
-    tmp.replace(args.out)
-    print(f"written to {args.out}")
+    _write(args.out, record)
     return record
+
+
+def _write(out: Path, record: dict) -> None:
+    """Write ``record`` as JSON to ``out`` atomically (temporary file, then rename)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(json.dumps(record, indent=1))
+    tmp.replace(out)
+    print(f"written to {out}")
 
 
 if __name__ == "__main__":

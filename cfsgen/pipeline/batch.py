@@ -382,7 +382,8 @@ def run_batch(
             if s.decision.action == "skip":
                 entry = replace(entry, state="done", sha256=s.sha256)
                 if old is not None and old.key == s.key and old.state == "done":
-                    entry = replace(entry, frames=old.frames, wall_s=old.wall_s)
+                    # keep the record of the run that computed it (frames, time, when)
+                    entry = replace(entry, frames=old.frames, wall_s=old.wall_s, updated=old.updated)
                 summary.skipped += 1
             elif s.decision.action == "failed":
                 assert old is not None  # decide() says "failed" only from a recorded failure

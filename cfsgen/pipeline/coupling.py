@@ -58,7 +58,7 @@ class FrameCapacitance:
         from cfsgen.plots.vtk import _vtk_hex_order
 
         x, phi = self.solver.last_potential(0)
-        mesh = self.solver.grid.mesh
+        mesh = self.solver.last_grid.mesh
         lo = np.array(self.scene.geometry.body.lo) - margin
         hi = np.array(self.scene.geometry.body.hi) + margin
         c = mesh.p[:, mesh.t].mean(axis=1)

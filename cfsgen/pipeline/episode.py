@@ -137,7 +137,7 @@ def run_episode(
         ds.attrs["rest_anchor"] = anchor
         ds["electrostatics_time"] = ("frame", np.array([c.timings.get("total", np.nan) for c in caps]), {"units": "s"})
         ds["min_jacobian_air"] = ("frame", np.array([c.min_j_air for c in caps]), {"units": "1", "long_name": "smallest det F of the air map"})
-        ds["air_map_variant"] = ("frame", np.array([c.air_map_variant for c in caps]), {"units": "1", "long_name": "air map used: 0 the level's, k > 0 its k-th fallback margins"})
+        ds["air_map_variant"] = ("frame", np.array([c.air_map_variant for c in caps]), {"units": "1", "long_name": "air map used: 0 the level's, k > 0 its k-th fallback margins; n + k (n = 1 + fallbacks): map k on the level's grid without far-shell coarsening"})
         ds.attrs["electrostatics_level"] = str(cap.level)
         ds.attrs["electrostatics_dofs"] = int(caps[0].dofs) if caps else 0
     return ds

@@ -208,3 +208,22 @@ def test_throughput_benchmark_smoke(reference, tmp_path, capsys):
     assert out.is_file() and len(rec["rows"]) == 2 and rec["rows"][0]["frames_computed"] == 1
     assert rec["projections"][0]["total_s"] > 0
     assert "projected paper datasets" in capsys.readouterr().out
+
+
+def test_throughput_from_a_recorded_run(reference, tmp_path):
+    """``--from-run`` reports the run's own frames and a wall time bounded by its episodes' times."""
+    from cfsgen.bench.throughput import main
+
+    cfg, _ = reference
+    m = Manifest.load(cfg.manifest_path)
+    walls = [e.wall_s for e in m.episodes.values()]
+    rec = main(["--from-run", str(cfg.manifest_path.parent), "--out", str(tmp_path / "r.json")])
+    (run,) = rec["runs"]
+    assert run["episodes"] == EPISODES and run["frames"] == EPISODES * FRAMES and run["failed"] == 0
+    # one worker ran them in turn: the span covers the longest episode and (manifest
+    # timestamps have 1 s resolution) the summed times to within a second per episode
+    assert max(walls) - 1 <= run["wall_s"] <= sum(walls) + EPISODES + 1
+    assert run["fps"] == pytest.approx(run["frames"] / run["wall_s"])
+    assert run["seconds_per_frame_per_worker"] == pytest.approx(sum(walls) / (EPISODES * FRAMES))
+    with pytest.raises(SystemExit):
+        main(["--from-run", str(tmp_path), "--out", str(tmp_path / "x.json")])

@@ -321,4 +321,6 @@ class AirMap:
         rig = xc[:, m] + np.einsum("nij,jn->in", R[m], X[:, foot] - self.Xc[:, m])
         xa += self.w[None] * (x[:, foot] - rig)
         x[:, self.air] = xa
-        return x
+        # a hanging node (coarsened far shells) follows its coarse face, so
+        # the deformed mesh stays conforming
+        return self.grid.constrain(x)

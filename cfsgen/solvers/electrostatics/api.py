@@ -34,14 +34,21 @@ _SOLVERS: dict[tuple, CapacitanceSolver] = {}
 
 
 def level_key(level: EsLevel) -> str:
-    """Stable digest of a level's settings (and the solver version)."""
-    blob = json.dumps({"v": SOLVER_VERSION, "level": asdict(level)}, sort_keys=True, default=str).encode()
+    """Stable digest of a level's settings (and the solver version).
+
+    Settings added after a level was defined enter only when they differ from
+    their defaults (``coarsen``), so existing keys, caches and shards stay valid.
+    """
+    d = asdict(level)
+    if not d["grid"]["coarsen"]:
+        del d["grid"]["coarsen"]
+    blob = json.dumps({"v": SOLVER_VERSION, "level": d}, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
 def get_solver(
     scene: Scene,
-    level: str | int | EsLevel = "default",
+    level: str | int | EsLevel | None = None,
     linear_solver: str = "pardiso",
     excite: str = "cover",
 ) -> CapacitanceSolver:
@@ -56,7 +63,7 @@ def get_solver(
 def capacitances(
     scene: Scene,
     displacement: Displacement | None = None,
-    level: str | int | EsLevel = "default",
+    level: str | int | EsLevel | None = None,
     *,
     linear_solver: str = "pardiso",
     excite: str = "cover",
@@ -68,7 +75,7 @@ def capacitances(
     scene : the scene.
     displacement : the body's deformation, a callable X (3, n) -> u (3, n)
         on reference points inside or on the body (m); ``None``: rest state.
-    level : discretisation level (name, index or :class:`EsLevel`).
+    level : discretisation level (name, index or :class:`EsLevel`; ``None``: the scene's).
     linear_solver : ``"pardiso"`` or ``"superlu"``.
     excite : which electrodes to excite (see :class:`CapacitanceSolver`).
 
@@ -93,7 +100,7 @@ def cache_dir() -> Path:
 
 def rest_capacitances(
     scene: Scene,
-    level: str | int | EsLevel = "default",
+    level: str | int | EsLevel | None = None,
     *,
     use_cache: bool = True,
     directory: str | Path | None = None,

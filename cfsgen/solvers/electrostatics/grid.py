@@ -13,6 +13,13 @@ Layout (all trilinear hexahedra, one conforming :class:`skfem.MeshHex`):
   box.  The shell thickness grows geometrically, so the far air costs few
   nodes, and the far shells are coarse along the body too (a tensor grid of
   the air would carry every electrode line out to the outer boundary).
+* **Coarsened far shells** (``GridSettings.coarsen``, optional).  Beyond
+  each listed offset the shells keep only every other grid line of the
+  surface (the box's edges always kept), so a far shell carries a quarter of
+  the nodes of the one inside it.  The finer shell's nodes that the coarser
+  layer drops are *hanging*: their potential (and their deformed position) is
+  the bilinear interpolation of the coarse face's corners, which keeps the
+  trilinear field and the map conforming (:attr:`EsGrid.hanging`).
 
 Every air node therefore knows its *foot* (the body surface node it was
 extruded from) and its *offset* ``delta``: the air map of
@@ -68,6 +75,10 @@ class GridSettings:
     corner_refine : extra grid lines at these distances (m) inside the body
         from its side faces (x and y), grading the mesh towards the box
         edges, where the field has the dielectric-wedge singularity.
+    coarsen : offsets (m) from the body beyond which the air shells drop
+        every other surface grid line, one more time per entry (empty: every
+        shell carries the full surface grid).  Each must be positive; the
+        layer of shells starting at an offset >= an entry is coarsened.
     margin_xy, margin_z : near air meshed as part of the tensor block, m: the
         block is the body box grown by these margins, its lines (the body's
         and graded air lines starting at ``first_air``, ratio
@@ -87,6 +98,7 @@ class GridSettings:
     margin_xy: float = 0.0
     margin_z: float = 0.0
     margin_growth: float = 1.4
+    coarsen: tuple[float, ...] = ()
 
     def margin_lines(self, margin: float) -> tuple[np.ndarray, float]:
         """Offsets (m) of the graded air lines in a margin, and the next cell size."""
@@ -141,6 +153,9 @@ class EsGrid:
         air and the chamber), for the deformed body's centroid.
     centre : reference centre of the body box (m).
     settings : the resolution used.
+    hanging : nodes whose value is interpolated from ``hang_parents`` (n_h, 4)
+        with ``hang_weights`` (n_h, 4; unused slots weight 0): the finer
+        shell's nodes on a coarsened shell interface.  They carry no unknown.
     """
 
     mesh: MeshHex
@@ -163,6 +178,15 @@ class EsGrid:
     half: np.ndarray
     settings: GridSettings
     deltas: np.ndarray = field(repr=False)
+    hanging: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
+    hang_parents: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), dtype=np.int64), repr=False)
+    hang_weights: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)), repr=False)
+
+    def constrain(self, v: np.ndarray) -> np.ndarray:
+        """``v`` (..., n_nodes) with every hanging node's value interpolated from its parents (in place)."""
+        if self.hanging.size:
+            v[..., self.hanging] = np.einsum("...hk,hk->...h", v[..., self.hang_parents], self.hang_weights)
+        return v
 
     @property
     def n_nodes(self) -> int:
@@ -260,52 +284,119 @@ def build_grid(scene: Scene, s: GridSettings) -> EsGrid:
     def idx(i, j, k):
         return j + ny * i + ny * nx * k
 
-    quads = []  # (4, nq) node numbers, tensor order 00, 01(v), 10(u), 11
-    for axis in range(3):
-        others = [a for a in range(3) if a != axis]
-        nu_, nv_ = len(axes[others[0]]), len(axes[others[1]])
-        U, V = np.meshgrid(np.arange(nu_ - 1), np.arange(nv_ - 1), indexing="ij")
-        U, V = U.ravel(), V.ravel()
-        for side in (0, len(axes[axis]) - 1):
-            def node(du, dv, U=U, V=V, side=side, axis=axis, others=others):
-                ijk = [None, None, None]
-                ijk[axis] = np.full(U.shape, side)
-                ijk[others[0]] = U + du
-                ijk[others[1]] = V + dv
-                return idx(*ijk)
+    def face_quads(lines):  # (4, nq) node numbers, tensor order 00, 01(v), 10(u), 11
+        quads = []
+        for axis in range(3):
+            others = [a for a in range(3) if a != axis]
+            Lu, Lv = lines[others[0]], lines[others[1]]
+            U, V = np.meshgrid(np.arange(len(Lu) - 1), np.arange(len(Lv) - 1), indexing="ij")
+            U, V = U.ravel(), V.ravel()
+            for side in (0, len(axes[axis]) - 1):
+                def node(du, dv, U=U, V=V, side=side, axis=axis, others=others, Lu=Lu, Lv=Lv):
+                    ijk = [None, None, None]
+                    ijk[axis] = np.full(U.shape, side)
+                    ijk[others[0]] = Lu[U + du]
+                    ijk[others[1]] = Lv[V + dv]
+                    return idx(*ijk)
 
-            quads.append(np.vstack([node(0, 0), node(0, 1), node(1, 0), node(1, 1)]))
-    quads = np.hstack(quads)
-    surf = np.unique(quads)
-    ns = surf.size
-    pos = -np.ones(n_body, dtype=np.int64)
-    pos[surf] = np.arange(ns)
+                quads.append(np.vstack([node(0, 0), node(0, 1), node(1, 0), node(1, 1)]))
+        return np.hstack(quads)
+
+    deltas = s.shell_offsets()
+    n_sh = len(deltas) - 1
+    # grid lines of the surface per coarsening level: level 0 all of them,
+    # each further level every other one of the previous (ends kept)
+    layer_level = np.array([sum(d >= c - 1e-12 for c in s.coarsen) for d in deltas[:-1]], dtype=np.int64)
+    if s.coarsen:
+        if min(s.coarsen) <= 0:
+            raise ValueError(f"coarsen offsets must be positive, got {s.coarsen}")
+        if s.margin_xy > 0 or s.margin_z > 0:
+            raise ValueError("coarsened shells need margin_xy = margin_z = 0")
+    level_lines = [[np.arange(len(a)) for a in axes]]
+    for _ in range(int(layer_level.max(initial=0))):
+        nxt = []
+        for L in level_lines[-1]:
+            keep = L[::2]
+            nxt.append(keep if keep[-1] == L[-1] else np.append(keep, L[-1]))
+        level_lines.append(nxt)
+    level_quads = [face_quads(lines) for lines in level_lines]
+    quads = level_quads[0]
+    level_surf = [np.unique(q) for q in level_quads]
+    level_pos = []
+    for sn in level_surf:
+        ps = -np.ones(n_body, dtype=np.int64)
+        ps[sn] = np.arange(sn.size)
+        level_pos.append(ps)
+    surf = level_surf[0]
 
     centre = 0.5 * (lo + hi)
     half = 0.5 * (hi - lo)
     bcentre = 0.5 * (blo + bhi)
     bhalf = 0.5 * (bhi - blo)
-    deltas = s.shell_offsets()
-    n_sh = len(deltas) - 1
-    P = pb[:, surf]
+    # shell k (1..n_sh) carries the surface nodes of the layer inside it
+    shell_surf = [surf] + [level_surf[layer_level[k - 1]] for k in range(1, n_sh + 1)]
+    shell_base = np.concatenate([[n_body], n_body + np.cumsum([sn.size for sn in shell_surf[1:]])])
     shell_p = []
-    for d in deltas[1:]:
-        scale = (bhalf + d) / bhalf
-        shell_p.append(bcentre[:, None] + scale[:, None] * (P - bcentre[:, None]))
+    for k in range(1, n_sh + 1):
+        scale = (bhalf + deltas[k]) / bhalf
+        shell_p.append(bcentre[:, None] + scale[:, None] * (pb[:, shell_surf[k]] - bcentre[:, None]))
     p = np.hstack([pb] + shell_p)
 
     def shell_node(k, surf_nodes):  # k = 0 is the body surface itself
-        return surf_nodes if k == 0 else n_body + (k - 1) * ns + pos[surf_nodes]
+        if k == 0:
+            return surf_nodes
+        node = level_pos[layer_level[k - 1]][surf_nodes]
+        if np.any(node < 0):
+            raise RuntimeError("coarse layer uses a node its shell lacks")
+        return shell_base[k - 1] + node
 
     cells = [tb]
     air_cells = [cell_air]
     for k in range(n_sh):
-        a0 = shell_node(k, quads)
-        a1 = shell_node(k + 1, quads)
+        q = level_quads[layer_level[k]]
+        a0 = shell_node(k, q)
+        a1 = shell_node(k + 1, q)
         # local order (u, v, r): 0:(000) 1:(010) 2:(100) 3:(001) 4:(110) 5:(011) 6:(101) 7:(111)
         t = np.vstack([a0[0], a0[1], a0[2], a1[0], a0[3], a1[1], a1[2], a1[3]])
         cells.append(t)
         air_cells.append(np.ones(t.shape[1], dtype=bool))
+
+    # hanging nodes: on shell k, the nodes of the finer layer inside that the
+    # coarser layer outside does not use; bilinear weights on the coarse face
+    hang, hpar, hw = [], [], []
+    ijk_all = np.stack(np.unravel_index(np.arange(n_body), (nz, nx, ny)))[[1, 2, 0]]  # (i, j, k) of block nodes
+    for k in range(1, n_sh):
+        lf, lc = layer_level[k - 1], layer_level[k]
+        if lc == lf:
+            continue
+        h = np.setdiff1d(level_surf[lf], level_surf[lc])
+        ijk = ijk_all[:, h]
+        lo_i, hi_i, frac = [], [], []
+        for d in range(3):  # bracket each coordinate by the coarse level's lines
+            L = level_lines[lc][d]
+            b = np.minimum(np.searchsorted(L, ijk[d]), len(L) - 1)
+            exact = L[b] == ijk[d]
+            a_ = np.where(exact, b, b - 1)
+            ca, cb, c = axes[d][L[a_]], axes[d][L[b]], axes[d][ijk[d]]
+            lo_i.append(L[a_])
+            hi_i.append(L[b])
+            frac.append(np.divide(c - ca, cb - ca, out=np.zeros(h.size), where=~exact))
+        nodes = np.empty((h.size, 8), dtype=np.int64)
+        w = np.empty((h.size, 8))
+        for n_, bits in enumerate(np.ndindex(2, 2, 2)):
+            nodes[:, n_] = idx(*[hi_i[d] if bits[d] else lo_i[d] for d in range(3)])
+            w[:, n_] = np.prod([frac[d] if bits[d] else 1.0 - frac[d] for d in range(3)], axis=0)
+        # a surface node lies on a box face, so at most two axes are dropped: <= 4 parents
+        order = np.argsort(-w, axis=1, kind="stable")
+        if np.any(np.take_along_axis(w, order[:, 4:], axis=1) > 1e-12):
+            raise RuntimeError("a hanging node with more than four parents")
+        par = np.take_along_axis(nodes, order[:, :4], axis=1)
+        hang.append(shell_base[k - 1] + level_pos[lf][h])
+        hpar.append(shell_base[k - 1] + level_pos[lf][par])
+        hw.append(np.take_along_axis(w, order[:, :4], axis=1))
+    hanging = np.concatenate(hang) if hang else np.zeros(0, dtype=np.int64)
+    hang_parents = np.concatenate(hpar) if hpar else np.zeros((0, 4), dtype=np.int64)
+    hang_weights = np.concatenate(hw) if hw else np.zeros((0, 4))
     t = np.hstack(cells).astype(np.int64)
     is_air = np.concatenate(air_cells)
     t = _orient(p, t)
@@ -319,8 +410,8 @@ def build_grid(scene: Scene, s: GridSettings) -> EsGrid:
     bfoot[idx(I, J, K).ravel()] = idx(
         np.clip(I, ijk_lo[0], ijk_hi[0]), np.clip(J, ijk_lo[1], ijk_hi[1]), np.clip(K, ijk_lo[2], ijk_hi[2])
     ).ravel()
-    foot = np.concatenate([bfoot, np.tile(bfoot[surf], n_sh)])
-    shell = np.concatenate([np.zeros(n_body, dtype=np.int64), np.repeat(np.arange(1, n_sh + 1), ns)])
+    foot = np.concatenate([bfoot] + [bfoot[sn] for sn in shell_surf[1:]])
+    shell = np.concatenate([np.zeros(n_body, dtype=np.int64)] + [np.full(sn.size, k) for k, sn in enumerate(shell_surf[1:], start=1)])
     # offset from the body: max-norm distance to the body box
     offset = np.max(np.maximum(np.maximum(lo[:, None] - p, p - hi[:, None]), 0.0), axis=0)
 
@@ -376,6 +467,9 @@ def build_grid(scene: Scene, s: GridSettings) -> EsGrid:
         half=half,
         settings=s,
         deltas=deltas,
+        hanging=hanging,
+        hang_parents=hang_parents,
+        hang_weights=hang_weights,
     )
 
 

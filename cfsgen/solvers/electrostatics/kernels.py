@@ -37,6 +37,8 @@ __all__ = [
     "local_stiffness_numpy",
     "scatter",
     "scatter_numpy",
+    "scatter_weighted",
+    "scatter_weighted_numpy",
 ]
 
 
@@ -215,6 +217,37 @@ def scatter(Ke, kind, pos, kdata, B, D):
 def scatter_numpy(Ke, kind, pos, kdata, B, D):
     """Plain-numpy twin of :func:`scatter`."""
     v = Ke.reshape(-1)
+    for kd, arr in ((1, kdata), (2, B.reshape(-1)), (3, D.reshape(-1))):
+        sel = kind == kd
+        arr += np.bincount(pos[sel], weights=v[sel], minlength=arr.size)
+
+
+@njit(cache=True)
+def scatter_weighted(Ke, src, wt, kind, pos, kdata, B, D):
+    """Add weighted local entries: ``wt[e] * Ke.flat[src[e]]`` goes where ``kind[e]``, ``pos[e]`` say.
+
+    The entries of cells that touch a hanging node (a node whose value is
+    interpolated from its parents, :attr:`EsGrid.hanging`): each local entry
+    (a, b) is split over the parents of a and b with the product of their
+    interpolation weights.  ``kind`` and ``pos`` as in :func:`scatter`.
+    """
+    Kf = Ke.ravel()
+    Bf = B.ravel()
+    Df = D.ravel()
+    for e in range(src.size):
+        v = wt[e] * Kf[src[e]]
+        kd = kind[e]
+        if kd == 1:
+            kdata[pos[e]] += v
+        elif kd == 2:
+            Bf[pos[e]] += v
+        elif kd == 3:
+            Df[pos[e]] += v
+
+
+def scatter_weighted_numpy(Ke, src, wt, kind, pos, kdata, B, D):
+    """Plain-numpy twin of :func:`scatter_weighted`."""
+    v = wt * Ke.reshape(-1)[src]
     for kd, arr in ((1, kdata), (2, B.reshape(-1)), (3, D.reshape(-1))):
         sel = kind == kd
         arr += np.bincount(pos[sel], weights=v[sel], minlength=arr.size)

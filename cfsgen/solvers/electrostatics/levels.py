@@ -5,8 +5,11 @@ grading, air shells, outer distance), the outer condition and the air map.
 The presets are our choice and are measured by ``cfs-bench capacitance``
 (time per frame, truncation) and ``cfs-bench reference`` (error against the
 boundary element open-space value: +12.5 % fast, +6.9 % draft, +5.1 %
-coarse, +3.2 % medium, +2.4 % fine for the arm's adjacent pairs); every
-value can be overridden by passing an :class:`EsLevel`.
+coarse, +3.2 % medium, +2.4 % fine for the arm's adjacent pairs, which the
+episodes' anchoring removes) and ``cfs-bench accuracy``; every value can be
+overridden by passing an :class:`EsLevel`.  From coarse to fine: ``lean``
+(``fast`` with coarsened far shells), ``fast`` (the default), ``draft``,
+``coarse``, ``medium``, ``fine``, ``finest``.
 
 Arm-like scenes (a solid bar) scale everything with one length ``h``: body
 cells ``h`` across and ``2 h`` along the bar, grid lines at ``0.2 h`` and
@@ -31,26 +34,44 @@ from cfsgen.config import Scene
 from cfsgen.solvers.electrostatics.airmap import AirMapSettings
 from cfsgen.solvers.electrostatics.grid import GridSettings
 
-__all__ = ["EsLevel", "resolve_level", "LEVEL_NAMES", "level_for_h", "graded_level", "geometric_offsets"]
+__all__ = ["EsLevel", "resolve_level", "check_level_name", "LEVEL_NAMES", "level_for_h", "graded_level", "geometric_offsets"]
 
-# h (m) of the arm's levels.  "default" is "coarse": the 10 mm level measured
-# no closer to the converged values than 12.5 mm (python -m
-# cfsgen.bench.capacitance), so the cheaper one is the default.
-_ARM_H = {"draft": 0.02, "coarse": 0.0125, "default": 0.0125, "medium": 0.007, "fine": 0.005, "finest": 0.0035, "fast": 0.02}
+# h (m) of the arm's levels, coarse to fine.  The default level (the
+# ``Discretisation.electrostatics_level`` default, our choice) is "fast": see
+# cfsgen.config.Discretisation for why.
+_ARM_H = {"lean": 0.02, "fast": 0.02, "draft": 0.02, "coarse": 0.0125, "medium": 0.007, "fine": 0.005, "finest": 0.0035}
 # the actuator is ~5x smaller: its h (m), walls of 3 mm get cells <= h_wall
-_CHAMBER_H = {"draft": 0.006, "coarse": 0.004, "default": 0.004, "medium": 0.003, "fine": 0.002, "finest": 0.0015, "fast": 0.006}
-LEVEL_NAMES = tuple(_ARM_H)  # "fast" last: integer levels keep their meaning
-# "fast": the draft cell size with one grading line per edge (and a first air
-# shell of 0.2 h), for exploring parameters quickly (arm: 34k instead of 84k
-# dofs, about 0.25 s per frame).  Faster-growing shells (2.0) were tried and
-# inverted the air map in the twist episodes.  Measured on the paper's bending example
-# against "fine" (python -m cfsgen.bench.accuracy): calibrated readouts within
-# 1.6 % of the largest readout range, raw readouts 10 % high.
-_LEAN = {"fast"}
+_CHAMBER_H = {"lean": 0.006, "fast": 0.006, "draft": 0.006, "coarse": 0.004, "medium": 0.003, "fine": 0.002, "finest": 0.0015}
+LEVEL_NAMES = tuple(_ARM_H)  # integer levels index this, coarse to fine
+# The former alias "default" (= "coarse" until the default became "fast") is
+# refused with a message rather than silently re-pointed, so that a config
+# file naming it cannot change meaning without its author noticing.
+_RENAMED = {"default": "'default' is no longer a level name: the default is now 'fast'; the former default is 'coarse'"}
+# "fast" (the default): the draft cell size with one grading line per edge
+# (and a first air shell of 0.2 h): arm 34k instead of 84k dofs, 0.2-0.25 s
+# per frame.  Faster-growing shells (2.0) were tried and inverted the air map
+# in the twist episodes.  Measured on the paper's bending example against
+# "fine" (cfs-bench accuracy): anchored raw readouts within 0.13 %, calibrated
+# readouts within 1.5 % of the largest readout range (1.65 % of its own range
+# for the median readout), the FEM's own raw readouts 10 % high.
+_LEAN = {"fast", "lean"}
+# "lean": "fast" with the far shells coarsened (every other surface line
+# dropped beyond 5 h and again beyond 15 h from the body; hanging nodes, see
+# grid.py): arm 19.6k instead of 34.4k unknowns, a factor with 6.0M instead of
+# 13.2M non-zeros.  Measured on the paper's bending example against "fast":
+# calibrated readouts move by 0.42 % of the largest range (coarsening from
+# 1.5 h moves them by 1.5 %, from 5 h alone by 0.24 %).  The coarse cells
+# invert under the larger twists (twist_bend 7 and 17 of seed 0 from frames
+# 13 and 27, every map margin): such a frame is solved on the uncoarsened
+# grid instead (CapacitanceSolver, recorded in air_map_variant).
+_COARSENED = {"lean": (5.0, 15.0)}
 
 
-def _lean_overrides(h: float) -> dict:
-    return {"edge_refine": (0.3 * h,), "corner_refine": (0.15 * h,), "first_air": 0.2 * h}
+def _lean_overrides(h: float, name: str) -> dict:
+    out = {"edge_refine": (0.3 * h,), "corner_refine": (0.15 * h,), "first_air": 0.2 * h}
+    if name in _COARSENED:
+        out["coarsen"] = tuple(f * h for f in _COARSENED[name])
+    return out
 
 
 @dataclass(frozen=True)
@@ -118,16 +139,29 @@ def graded_level(h: float, smallest: float = 1e-4, ratio: float = 0.35, name: st
     return level_for_h(h, name=name or f"graded-{h * 1e3:g}mm", edge_refine=g, corner_refine=g, first_air=smallest)
 
 
-def resolve_level(scene: Scene, level: str | int | EsLevel) -> EsLevel:
-    """The :class:`EsLevel` for a name, an index into :data:`LEVEL_NAMES` or a level."""
+def check_level_name(name: str) -> str:
+    """``name`` if it is a preset level, else ValueError naming the known ones."""
+    if name in _RENAMED:
+        raise ValueError(_RENAMED[name])
+    if name not in _ARM_H:
+        raise ValueError(f"unknown electrostatics level {name!r}; known: {', '.join(LEVEL_NAMES)}")
+    return name
+
+
+def resolve_level(scene: Scene, level: str | int | EsLevel | None = None) -> EsLevel:
+    """The :class:`EsLevel` for a name, an index into :data:`LEVEL_NAMES` or a level
+    (``None``: the scene's ``discretisation.electrostatics_level``)."""
+    if level is None:
+        level = scene.discretisation.electrostatics_level
     if isinstance(level, EsLevel):
         return level
     if isinstance(level, int):
         level = LEVEL_NAMES[level]
     chamber = scene.geometry.chamber is not None
     table = _CHAMBER_H if chamber else _ARM_H
+    check_level_name(level)
     if level not in table:
         raise ValueError(f"unknown level {level!r}; known: {list(table)}")
     h = table[level]
-    extra = _lean_overrides(h) if level in _LEAN else {}
+    extra = _lean_overrides(h, level) if level in _LEAN else {}
     return level_for_h(h, name=level, chamber=chamber, **extra)

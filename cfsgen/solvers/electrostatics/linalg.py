@@ -41,7 +41,9 @@ class PardisoCholesky:
     def __init__(self, indptr: np.ndarray, indices: np.ndarray):
         import pypardiso  # optional: MKL is a large dependency
 
-        self._lib = pypardiso.PyPardisoSolver()._mkl_pardiso
+        loader = pypardiso.PyPardisoSolver()
+        self._lib = loader._mkl_pardiso
+        self._mkl = loader.libmkl
         self.n = len(indptr) - 1
         self.ia = np.ascontiguousarray(indptr, dtype=np.int32)
         self.ja = np.ascontiguousarray(indices, dtype=np.int32)
@@ -54,6 +56,20 @@ class PardisoCholesky:
         self.iparm[17] = -1  # report factor non-zeros
         self._data = np.zeros(len(self.ja))
         self._factored = False
+        self._analyse()
+
+    def _threads(self) -> int:
+        return int(self._mkl.MKL_Get_Max_Threads())
+
+    def _analyse(self) -> None:
+        """Phase 11 (ordering, symbolic factorisation) for the current MKL thread count.
+
+        Pardiso's symbolic data belong to the thread count they were made with:
+        factorising after the count changed (a solver built in the main process,
+        then used inside a single-threaded batch episode) crashed the process,
+        so :meth:`factorize` redoes this phase when the count differs.
+        """
+        self._analysed_threads = self._threads()
         self._call(11, self._data, np.zeros((self.n, 1), order="F"))
 
     def _call(self, phase: int, data: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -83,6 +99,9 @@ class PardisoCholesky:
     def factorize(self, data: np.ndarray) -> None:
         """Numerical Cholesky factorisation of the matrix with these CSR values."""
         self._data = np.ascontiguousarray(data, dtype=float)
+        if self._threads() != self._analysed_threads:
+            self._call(-1, self._data, np.zeros((self.n, 1), order="F"))  # release, then analyse afresh
+            self._analyse()
         self._call(22, self._data, np.zeros((self.n, 1), order="F"))
         self._factored = True
 

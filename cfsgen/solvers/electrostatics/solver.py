@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -46,7 +46,12 @@ class CapacitanceResult:
         ``assembly``, ``factorisation``, ``solves`` and ``total``.
     level : the discretisation level's name.
     air_map_variant : which air map the frame used: 0 the level's, k > 0 its
-        k-th fallback (:attr:`AirMapSettings.fallbacks`), -1 explicit positions.
+        k-th fallback (:attr:`AirMapSettings.fallbacks`), -1 explicit positions;
+        n + k (n = 1 + number of fallbacks) if the level coarsens its far
+        shells and every map inverted there, so that the frame was solved on
+        the same level without coarsening with map k (``C`` is then that
+        grid's value times the ratio of the two grids' rest values, so that
+        calibrated readouts are the full grid's own; ``maxwell`` is its raw).
     """
 
     pairs: tuple[tuple[int, int, int], ...]
@@ -90,7 +95,7 @@ class CapacitanceSolver:
     Parameters
     ----------
     scene : the scene (geometry, permittivity, electrodes, readouts).
-    level : a level name or number (see :mod:`.levels`) or an :class:`EsLevel`.
+    level : a level name or number (see :mod:`.levels`), an :class:`EsLevel`, or ``None`` (the scene's).
     linear_solver : ``"pardiso"`` (default) or ``"superlu"``.
     excite : ``"cover"`` excites a minimal set of readout electrodes;
         ``"readout"`` every electrode in a readout; ``"all"`` every electrode
@@ -102,7 +107,7 @@ class CapacitanceSolver:
     def __init__(
         self,
         scene: Scene,
-        level: str | int | EsLevel = "default",
+        level: str | int | EsLevel | None = None,
         linear_solver: str = "pardiso",
         excite: str = "cover",
         outer: str | None = None,
@@ -114,6 +119,10 @@ class CapacitanceSolver:
         self.system = CondensedSystem(self.grid, outer=outer or self.level.outer)
         self.airmap = AirMap(self.grid, self.level.air, clamp=scene.geometry.clamp)
         self._fallback_maps: dict[int, AirMap] = {}
+        self._full_grid: CapacitanceSolver | None = None  # built on first use
+        self._rest_C: np.ndarray | None = None
+        self.last_grid = self.grid
+        self._args = (linear_solver, excite, outer)
         self.linear = make_solver(linear_solver, self.system.indptr, self.system.indices)
         self.pairs = tuple(scene.readout_pairs())
         if excite == "cover":
@@ -141,11 +150,13 @@ class CapacitanceSolver:
     def last_potential(self, k: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Deformed node positions (3, n_nodes), m, and the potential (n_nodes,), V, of the
         ``k``-th excitation (electrode ``self.excited[k]`` at 1 V) of the last :meth:`solve`."""
+        if self.last_grid is not self.grid:  # the last frame fell back to the uncoarsened grid
+            return self._full_grid.last_potential(k)
         x, phi = self.last_solution
         full = np.zeros(x.shape[1])
         full[self.system.free_nodes] = phi[:, k]
         full[self.grid.electrode_nodes[self._exc0[k]]] = 1.0
-        return x, full
+        return x, self.grid.constrain(full)
 
     def positions(self, displacement: Displacement | None) -> np.ndarray:
         """Deformed positions of every mesh node (3, n_nodes), m, by the level's own air map."""
@@ -159,6 +170,31 @@ class CapacitanceSolver:
             settings = self.level.air.variants()[k]
             self._fallback_maps[k] = AirMap(self.grid, settings, clamp=self.scene.geometry.clamp)
         return self._fallback_maps[k]
+
+    def rest_C(self) -> np.ndarray:
+        """This grid's rest readouts (F), computed on first use (in-process; see also
+        :func:`~cfsgen.solvers.electrostatics.api.rest_capacitances`)."""
+        if self._rest_C is None:
+            self._rest_C = self.solve(None).C
+        return self._rest_C
+
+    def _solve_on_full_grid(self, displacement: Displacement, error: AirMapInvertedError) -> CapacitanceResult:
+        """The frame on this level without far-shell coarsening (every map inverted on the coarse cells)."""
+        if self._full_grid is None:
+            lev = replace(self.level, name=f"{self.level.name}/uncoarsened", grid=replace(self.level.grid, coarsen=()))
+            lin, exc, outer = self._args
+            self._full_grid = CapacitanceSolver(self.scene, lev, linear_solver=lin, excite=exc, outer=outer)
+        full = self._full_grid
+        try:
+            res = full.solve(displacement)
+        except AirMapInvertedError as e2:
+            raise AirMapInvertedError(f"{error}; without coarsening too: {e2}") from None
+        log.info("frame solved on the uncoarsened grid (coarse far shells inverted with every map)")
+        solution = full.last_solution
+        ratio = self.rest_C() / full.rest_C()  # may solve the rest states (first use)
+        self.last_grid, self.last_solution = full.grid, solution
+        n = 1 + len(self.level.air.fallbacks)
+        return replace(res, C=res.C * ratio, level=self.level.name, air_map_variant=n + res.air_map_variant)
 
     def solve(self, displacement: Displacement | None = None, positions: np.ndarray | None = None) -> CapacitanceResult:
         """Capacitances of the body deformed by ``displacement`` (``None``: rest).
@@ -180,7 +216,8 @@ class CapacitanceSolver:
             if positions is None:
                 x = self._airmaps(variant).positions(displacement)
             else:
-                x, variant = np.asarray(positions, dtype=float), -1
+                # hanging nodes follow their coarse faces (a conforming mesh)
+                x, variant = self.grid.constrain(np.array(positions, dtype=float)), -1
             t1 = time.perf_counter()
             a = self.system.assemble(x)
             t2 = time.perf_counter()
@@ -195,7 +232,10 @@ class CapacitanceSolver:
             variant += 1
             if positions is not None or variant > len(self.level.air.fallbacks):
                 tried = "" if positions is not None else f" (and with all {len(self.level.air.fallbacks)} fallback margins)"
-                raise AirMapInvertedError(first_error + tried)
+                err = AirMapInvertedError(first_error + tried)
+                if positions is None and displacement is not None and self.level.grid.coarsen:
+                    return self._solve_on_full_grid(displacement, err)
+                raise err
             log.info("frame's air map inverted (%s); trying fallback %d", msg, variant)
         tm["map"] = t1 - t0
         tm["assembly"] = t2 - t1
@@ -206,6 +246,7 @@ class CapacitanceSolver:
         t3 = time.perf_counter()
         tm["factorisation"] = t3 - t2
         phi = self.linear.solve(-a.B[:, self._exc0])
+        self.last_grid = self.grid
         self.last_solution = (x, phi)  # deformed node positions and free-dof potentials, for output
         Q = self.system.maxwell_rows(a, phi, self._exc0) * EPS0
         t4 = time.perf_counter()

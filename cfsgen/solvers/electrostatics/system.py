@@ -12,6 +12,11 @@ and C_ij = -Q_j (charges as reactions).  Summing K_fd's columns per
 electrode gives the dense coupling ``B`` (n_free, n_electrodes) and the
 electrode block ``D`` (n_electrodes, n_electrodes), so that
 Q_j = B[:, j] . phi_f + D[j, i]: no sparse slicing per frame.
+
+Hanging nodes of a grid with coarsened far shells carry no unknown: a local
+entry (a, b) of a cell touching one is split over the parents of a and b
+with the product of their interpolation weights (the constrained space
+P^T K P, assembled directly).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import numpy as np
 from skfem import BilinearForm, ElementHex1, FacetBasis, MeshHex, asm
 
 from cfsgen.solvers.electrostatics.grid import EsGrid
-from cfsgen.solvers.electrostatics.kernels import DN_CORNER, DN_GAUSS, W_GAUSS, local_stiffness, scatter
+from cfsgen.solvers.electrostatics.kernels import DN_CORNER, DN_GAUSS, W_GAUSS, local_stiffness, scatter, scatter_weighted
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +62,7 @@ class CondensedSystem:
         # towards the electrode edges
         self.__init_generic(
             grid.mesh, grid.eps_r, grid.electrode_nodes, grid.outer_facets, grid.centre, outer,
-            reference_robin=False,
+            reference_robin=False, hanging=(grid.hanging, grid.hang_parents, grid.hang_weights),
         )
         self.grid = grid
         # the outer boundary moves with the air map (which need not be rigid
@@ -139,7 +144,7 @@ class CondensedSystem:
         self._quads = None  # reference-assembled condition (rigid far field)
         return self
 
-    def __init_generic(self, mesh, eps_r, electrode_nodes, outer_facets, centre, outer, reference_robin=True):
+    def __init_generic(self, mesh, eps_r, electrode_nodes, outer_facets, centre, outer, reference_robin=True, hanging=None):
         self.mesh = mesh
         self.outer_facets = np.asarray(outer_facets if outer_facets is not None else [], dtype=np.int64)
         self.centre = np.zeros(3) if centre is None else np.asarray(centre, dtype=float)
@@ -157,7 +162,12 @@ class CondensedSystem:
         elif outer != "robin":
             raise ValueError(f"outer must be 'robin' or 'dirichlet', not {outer!r}")
         self.outer = outer
-        free = ~fixed
+        is_hang = np.zeros(n, dtype=bool)
+        if hanging is not None and hanging[0].size:
+            is_hang[hanging[0]] = True
+            if np.any(fixed[hanging[0]]):
+                raise ValueError("a hanging node on an electrode or a grounded boundary")
+        free = ~fixed & ~is_hang
         fid = -np.ones(n, dtype=np.int64)
         fid[free] = np.arange(free.sum())
         self.free_nodes = np.nonzero(free)[0]
@@ -173,7 +183,17 @@ class CondensedSystem:
         pos = np.zeros(I.size, dtype=np.int64)
         k1 = (fi >= 0) & (fj >= 0) & (fi <= fj)
         keys = fi[k1] * nf + fj[k1]
-        ukeys = np.unique(keys)
+        # entries touching a hanging node (kind 0 above: it has no fid and is
+        # no electrode), split over the parents
+        hx = self._hanging_entries(I, J, is_hang, hanging) if is_hang.any() else None
+        if hx is not None:
+            src, wt, pi, pj = hx
+            xfi, xfj, xei, xej = fid[pi], fid[pj], el[pi], el[pj]
+            xk1 = (xfi >= 0) & (xfj >= 0) & (xfi <= xfj)
+            keys_all = np.concatenate([keys, xfi[xk1] * nf + xfj[xk1]])
+        else:
+            keys_all = keys
+        ukeys = np.unique(keys_all)
         kind[k1] = 1
         pos[k1] = np.searchsorted(ukeys, keys)
         k2 = (fi >= 0) & (ej >= 0)
@@ -183,6 +203,20 @@ class CondensedSystem:
         kind[k3] = 3
         pos[k3] = ei[k3] * ne + ej[k3]
         self.kind, self.pos = kind, pos
+        self.hanging_entries = None
+        if hx is not None:
+            xkind = np.zeros(src.size, dtype=np.int8)
+            xpos = np.zeros(src.size, dtype=np.int64)
+            xkind[xk1] = 1
+            xpos[xk1] = np.searchsorted(ukeys, xfi[xk1] * nf + xfj[xk1])
+            xk2 = (xfi >= 0) & (xej >= 0)
+            xkind[xk2] = 2
+            xpos[xk2] = xfi[xk2] * ne + xej[xk2]
+            xk3 = (xei >= 0) & (xej >= 0)
+            xkind[xk3] = 3
+            xpos[xk3] = xei[xk3] * ne + xej[xk3]
+            keep = xkind > 0
+            self.hanging_entries = (src[keep], wt[keep], xkind[keep], xpos[keep])
         rows = ukeys // nf
         self.indices = (ukeys % nf).astype(np.int64)
         self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=nf))]).astype(np.int64)
@@ -190,6 +224,25 @@ class CondensedSystem:
         self.eps = np.asarray(eps_r, dtype=float)
         use_robin = outer == "robin" and self.outer_facets.size > 0 and reference_robin
         self.robin = self._robin_data() if use_robin else np.zeros(ukeys.size)
+
+    @staticmethod
+    def _hanging_entries(I, J, is_hang, hanging):
+        """(src, weight, parent of a, parent of b) of every local entry touching a hanging node."""
+        h, parents, weights = hanging
+        n = is_hang.size
+        P = np.repeat(np.arange(n)[:, None], 4, axis=1)
+        W = np.zeros((n, 4))
+        W[:, 0] = 1.0
+        P[h], W[h] = parents, weights
+        e = np.nonzero(is_hang[I] | is_hang[J])[0]
+        a, b = np.meshgrid(np.arange(4), np.arange(4), indexing="ij")
+        a, b = a.ravel(), b.ravel()
+        wt = W[I[e]][:, a] * W[J[e]][:, b]  # (m, 16)
+        pi = P[I[e]][:, a]
+        pj = P[J[e]][:, b]
+        src = np.repeat(e[:, None], 16, axis=1)
+        nz = wt != 0.0
+        return src[nz], wt[nz], pi[nz], pj[nz]
 
     @property
     def nnz(self) -> int:
@@ -226,6 +279,8 @@ class CondensedSystem:
         B = np.zeros((self.n_free, self.n_el))
         D = np.zeros((self.n_el, self.n_el))
         scatter(Ke, self.kind, self.pos, kdata, B, D)
+        if self.hanging_entries is not None:
+            scatter_weighted(Ke, *self.hanging_entries, kdata, B, D)
         return Assembled(kdata=kdata, B=B, D=D, jmin=jmin)
 
     @staticmethod
