@@ -276,7 +276,7 @@ def bench_accuracy(
 
 @bench_app.command("skip")
 def bench_skip(
-    es_level: str = typer.Option("coarse", "--es-level", help="Electrostatics level used for the comparisons."),
+    es_level: Optional[str] = typer.Option(None, "--es-level", help="Electrostatics level used for the comparisons (default: the default level)."),
     json_out: Path = typer.Option(Path("bench-skip.json"), "--json"),
 ) -> None:
     """What each skip saves and costs, side by side on the same episode."""

@@ -12,6 +12,10 @@ and reports both times and the difference in results:
   vs all electrodes (the full Maxwell matrix, all 120 pairs);
 * outer condition: first-order absorbing (Robin) vs grounded outer boundary
   at the same radius, against the open-space reference;
+* truncation of the air at the level's outer radius (3 m on the arm) vs
+  12 m, and coarsened far shells vs the level's full shells, on a deformed
+  frame in the readouts an episode reports (anchored: C_open C / C_rest,
+  each variant with its own rest state, so the anchor cancels);
 * flow field: the lumped gas against the bound on the chamber's pressure
   variation (cfsgen.solvers.flowcheck); the Navier-Stokes solve it replaces
   is not run.
@@ -35,11 +39,13 @@ def _t(fn, repeat: int = 1):
     return (time.perf_counter() - t0) / repeat, out
 
 
-def run(es_level: str = "coarse") -> dict:
+def run(es_level: str | None = None) -> dict:
+    """Every row on frame 20 of the bending example at ``es_level`` (None: the default level)."""
     from cfsgen.solvers.electrostatics import CapacitanceSolver, rest_capacitances
     from cfsgen.solvers.fem import csr_pattern
 
     rows = []
+    es_level = es_level or Discretisation().electrostatics_level
     sc = arm().model_copy(update={"discretisation": Discretisation(level=0, electrostatics_level=es_level)})
     mech = Mechanics(sc)
     recs = list(mech.episode(Bending(), frames=20))
@@ -57,7 +63,8 @@ def run(es_level: str = "coarse") -> dict:
 
     # capacitance solver: symbolic factorisation and grid reused vs rebuilt
     t_solver, solver = _t(lambda: CapacitanceSolver(sc, es_level))
-    t_frame, r_cover = _t(lambda: solver.solve(u20))
+    solver.solve(u20)  # first call: JIT and allocation, not part of a frame's cost
+    t_frame, r_cover = _t(lambda: solver.solve(u20), 3)
     rows.append({"skip": "rebuild the capacitance solver (grid, maps, symbolic analysis) per frame", "skipped_s": t_frame,
                  "full_s": t_frame + t_solver, "result_change": 0.0, "note": "per frame"})
 
@@ -70,7 +77,8 @@ def run(es_level: str = "coarse") -> dict:
 
     # only recorded pairs: cover vs all electrodes
     full = CapacitanceSolver(sc, es_level, excite="all")
-    t_all, r_all = _t(lambda: full.solve(u20))
+    full.solve(u20)
+    t_all, r_all = _t(lambda: full.solve(u20), 3)
     rows.append({"skip": f"excite only {len(r_cover.excited)} electrodes (cover of the 24 readouts) instead of all 16 (120 pairs)",
                  "skipped_s": t_frame, "full_s": t_all, "result_change": float(np.max(np.abs(r_cover.C - r_all.C) / np.abs(r_all.C))),
                  "note": "recorded pairs agree to solver precision"})
@@ -82,6 +90,35 @@ def run(es_level: str = "coarse") -> dict:
     rows.append({"skip": "grounded outer boundary instead of the absorbing (Robin) condition", "skipped_s": r_g.timings["total"],
                  "full_s": r_r.timings["total"], "result_change": float(np.max(np.abs(r_g.C - r_r.C) / r_r.C)),
                  "note": "same grid and radius; the cost of grounding the outer boundary (rest state)"})
+
+    # truncation of the air and coarsening of the far shells, in anchored readouts
+    from dataclasses import replace
+
+    from cfsgen.solvers.electrostatics.levels import resolve_level
+
+    lev = resolve_level(sc, es_level)
+
+    def anchored_change(variant: CapacitanceSolver, reference: CapacitanceSolver) -> tuple[float, float, float]:
+        variant.solve(u20), reference.solve(u20)  # warm
+        a, b = variant.solve(u20), reference.solve(u20)
+        ratio = (a.C / variant.rest_C()) / (b.C / reference.rest_C())
+        return a.timings["total"], b.timings["total"], float(np.max(np.abs(ratio - 1)))
+
+    far = CapacitanceSolver(sc, replace(lev, name=f"{lev.name}-12m", grid=replace(lev.grid, outer=12.0)))
+    t_s, t_f, change = anchored_change(solver, far)
+    rest = float(np.max(np.abs(solver.rest_C() / far.rest_C() - 1)))
+    rows.append({"skip": f"truncate the air at {lev.grid.outer:g} m (absorbing condition) instead of 12 m", "skipped_s": t_s, "full_s": t_f,
+                 "result_change": change, "note": f"anchored readouts of frame 20; the FEM's own rest value moves by {rest:.1e} ({far.dofs} vs {solver.dofs} dofs)"})
+    if lev.grid.coarsen:
+        coarse_lev, full_lev = lev, replace(lev, grid=replace(lev.grid, coarsen=()))
+    else:
+        full_lev, coarse_lev = lev, replace(lev, grid=replace(lev.grid, coarsen=(5 * lev.grid.h_xy, 15 * lev.grid.h_xy)))
+    cs = solver if coarse_lev is lev else CapacitanceSolver(sc, coarse_lev)
+    fs = solver if full_lev is lev else CapacitanceSolver(sc, full_lev)
+    t_s, t_f, change = anchored_change(cs, fs)
+    rows.append({"skip": f"coarsen the far shells beyond {coarse_lev.grid.coarsen[0]:g} and {coarse_lev.grid.coarsen[1]:g} m (the 'lean' level's rule)",
+                 "skipped_s": t_s, "full_s": t_f, "result_change": change,
+                 "note": f"anchored readouts of frame 20; {cs.dofs} vs {fs.dofs} dofs"})
 
     # flow field
     try:

@@ -85,6 +85,20 @@ def test_selective_reduced_integration_flag(tmp_path: Path):
         assert "discretisation.selective_reduced_integration" in str(err.value)
 
 
+def test_electrostatics_level_names(tmp_path: Path):
+    """The default is "fast" (our choice); an unknown name, or the retired alias
+    "default", is rejected naming the field, and the message says what to use."""
+    from cfsgen.config import Discretisation
+
+    assert Discretisation().electrostatics_level == "fast"
+    for bad, text in (("default", "the former default is 'coarse'"), ("ultra", "known: lean, fast")):
+        p = tmp_path / f"{bad}.toml"
+        p.write_text(f'base = "arm"\n[discretisation]\nelectrostatics_level = "{bad}"\n')
+        with pytest.raises(ConfigError) as err:
+            load_scene(p)
+        assert "discretisation.electrostatics_level" in str(err.value) and text in str(err.value)
+
+
 def test_toml_override_of_a_builtin_scene(tmp_path: Path):
     p = tmp_path / "soft.toml"
     p.write_text('base = "arm"\n[material]\nmodel = "svk"\nE = 2.0e6\nnu = 0.3\n')
