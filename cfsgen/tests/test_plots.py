@@ -37,3 +37,22 @@ def test_sim_vtk_and_plot_mechanics_only(tmp_path: Path):
     assert r.returncode == 0, r.stderr
     pngs = list((tmp_path / "fig").glob("*.png"))
     assert pngs and all(p.stat().st_size > 10_000 for p in pngs)
+
+
+def test_grid_cross_section_picture(tmp_path: Path):
+    """The mesh picture: a cut through the cheap test level draws every cut cell's footprint once."""
+    from dataclasses import replace
+
+    from cfsgen.plots.grid import cross_section_edges, plot_cross_sections
+    from cfsgen.scenes import arm
+    from cfsgen.solvers.electrostatics.grid import build_grid
+    from cfsgen.tests.test_electrostatics import TEST_LEVEL
+
+    g = build_grid(arm(), TEST_LEVEL.grid)
+    gc = build_grid(arm(), replace(TEST_LEVEL.grid, coarsen=(0.25, 0.75)))
+    e, ec = cross_section_edges(g, -0.5), cross_section_edges(gc, -0.5)
+    assert e.shape[1:] == (2, 2) and 0 < len(ec) < len(e)
+    # the body's section (100 x 100 mm) is inside the drawing, the outer shell at 1.5 m too
+    assert np.isclose(np.abs(e).max(), 0.05 + 1.5)
+    out = plot_cross_sections({"test": g, "coarsened": gc}, tmp_path / "grid.png")
+    assert out.is_file() and out.stat().st_size > 10_000
