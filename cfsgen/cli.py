@@ -15,8 +15,9 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+from pydantic import ValidationError
 
-from cfsgen.config import FAMILIES, ConfigError, Discretisation, Scene, load_scene, validate_load
+from cfsgen.config import FAMILIES, ConfigError, Discretisation, Scene, format_validation_error, load_scene, validate_load
 from cfsgen.io import write_json
 
 log = logging.getLogger("cfsgen")
@@ -66,8 +67,8 @@ def resolve_scene(scene: str, config: Optional[Path], level: Optional[int], es_l
     if upd:
         try:
             disc = Discretisation.model_validate(sc.discretisation.model_dump() | upd)
-        except Exception as err:  # pydantic ValidationError
-            raise ConfigError(f"discretisation: {err}") from None
+        except ValidationError as err:
+            raise ConfigError(format_validation_error(err, "--level / --es-level", "discretisation")) from None
         sc = sc.model_copy(update={"discretisation": disc})
     return sc
 
