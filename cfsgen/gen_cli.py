@@ -41,7 +41,7 @@ class InputError(ValueError):
     """An input of cfs-gen is invalid; the message says which and why."""
 
 
-def _scene(scene: str, config: Path | None, level: int | None):
+def _scene(scene: str, config: Path | None, level: int | None, es_level: str | None = None):
     from pydantic import ValidationError
 
     from cfsgen.config import ConfigError, Discretisation, load_scene
@@ -56,11 +56,13 @@ def _scene(scene: str, config: Path | None, level: int | None):
             if scene not in BUILTIN:
                 raise InputError(f"--scene: unknown scene {scene!r}; known: {', '.join(sorted(BUILTIN))}")
             sc = builtin_scene(scene)
-        if level is not None:
+        for option, field, value in (("--level", "level", level), ("--es-level", "electrostatics_level", es_level)):
+            if value is None:
+                continue
             try:
-                disc = Discretisation.model_validate({**sc.discretisation.model_dump(), "level": level})
+                disc = Discretisation.model_validate({**sc.discretisation.model_dump(), field: value})
             except ValidationError as err:
-                raise InputError(f"--level: {level} is not a valid level ({err.errors()[0]['msg']})") from None
+                raise InputError(f"{option}: {value} is not a valid level ({err.errors()[0]['msg']})") from None
             sc = sc.model_copy(update={"discretisation": disc})
     except ConfigError as err:
         raise InputError(str(err)) from None
@@ -108,6 +110,7 @@ def check_inputs(
     frames: int | None,
     ranges: Path | None,
     capacitance: bool,
+    es_level: str | None = None,
 ):
     """Validate every input and build the batch config; raise :class:`InputError` on the first bad one.
 
@@ -127,7 +130,7 @@ def check_inputs(
         raise InputError(f"--frames must be a positive number, got {frames}")
     if family not in FAMILIES:
         raise InputError(f"--family: unknown family {family!r}; known: {', '.join(FAMILIES)}")
-    sc = _scene(scene, config, level)
+    sc = _scene(scene, config, level, es_level)
     if family not in sc.families:
         raise InputError(f"--family: scene {sc.name!r} has no family {family!r}; it has {', '.join(sc.families)}")
     try:
@@ -190,6 +193,7 @@ def generate(
     workers: Annotated[int, typer.Option(help="Local worker processes (joblib/loky).")] = 1,
     scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (overrides --workers).")] = None,
     level: Annotated[Optional[int], typer.Option(help="Discretisation level 0..5 (default: the scene's).")] = None,
+    es_level: Annotated[Optional[str], typer.Option("--es-level", help="Electrostatics level: lean, fast (default), draft, coarse, medium, fine, finest.")] = None,
     config: Annotated[Optional[Path], typer.Option(help="Scene config TOML (e.g. base = \"arm\" plus overrides).")] = None,
     frames: Annotated[Optional[int], typer.Option(help="Frames per episode (default: the family's, 40 for the arm).")] = None,
     ranges: Annotated[Optional[Path], typer.Option(help="Sampling ranges TOML, a table per family, e.g. bending: vx = [-2.0, 2.0].")] = None,
@@ -204,7 +208,7 @@ def generate(
     try:
         cfg = check_inputs(episodes=episodes, scene=scene, family=family, seed=seed, out=out, workers=workers,
                            scheduler=scheduler, level=level, config=config, frames=frames, ranges=ranges,
-                           capacitance=capacitance)
+                           capacitance=capacitance, es_level=es_level)
     except InputError as err:
         _fail(str(err))
     from tqdm.contrib.logging import logging_redirect_tqdm
@@ -217,7 +221,9 @@ def generate(
     where = scheduler or f"{workers} local worker(s)"
     if not quiet:
         typer.echo(f"{cfg.scene.name}/{cfg.family}: {cfg.episodes} episodes, seed {cfg.seed}, "
-                   f"level {cfg.scene.discretisation.level}, on {where} -> {cfg.folder}", err=True)
+                   f"level {cfg.scene.discretisation.level}"
+                   + (f", electrostatics {cfg.scene.discretisation.electrostatics_level}" if cfg.capacitance else "")
+                   + f", on {where} -> {cfg.folder}", err=True)
     bar = _Bar(f"{cfg.scene.name}/{cfg.family}", disable=quiet)
     try:
         with logging_redirect_tqdm():

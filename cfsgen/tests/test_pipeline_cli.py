@@ -64,6 +64,7 @@ BAD = [
     (lambda t: ["--episodes", "2", "--family", "inflation"], "has no family 'inflation'"),
     (lambda t: ["--episodes", "2", "--scene", "octopus"], "unknown scene 'octopus'"),
     (lambda t: ["--episodes", "2", "--level", "9"], "--level"),
+    (lambda t: ["--episodes", "2", "--es-level", "default"], "--es-level: default is not a valid level"),
     (lambda t: ["--episodes", "2", "--workers", "0"], "--workers"),
     (lambda t: ["--episodes", "2", "--config", str(_bad_config(t))], "not valid TOML"),
     (lambda t: ["--episodes", "2", "--config", str(_bad_value_config(t))], "material.svk.E"),
