@@ -257,6 +257,7 @@ def bench_accuracy(
     es_levels: str = typer.Option("fast,draft,coarse,medium,fine", help="Electrostatics levels; the last is the reference."),
     json_out: Path = typer.Option(Path("bench-accuracy.json"), "--json"),
     png: Path = typer.Option(Path("bench-accuracy.png"), "--png"),
+    family: Optional[str] = typer.Option(None, "--family", help="The paper example to run (default: bending; inflation for the actuator)."),
 ) -> None:
     """Time per frame against error for every level; marks the fastest level within the targets."""
     from cfsgen.bench import accuracy
@@ -268,7 +269,13 @@ def bench_accuracy(
     except ValueError:
         fail(f"--mech-levels {mech_levels!r}: expected comma-separated integers")
     logging.getLogger("cfsgen").setLevel(logging.ERROR)
-    res = accuracy.run(scene, ml, tuple(es_levels.split(",")))
+    from cfsgen.scenes import builtin_scene
+
+    try:  # before any work
+        accuracy._example(builtin_scene(scene), family)
+    except ValueError as err:
+        fail(f"--family: {err}")
+    res = accuracy.run(scene, ml, tuple(es_levels.split(",")), family=family)
     typer.echo(accuracy.format_table(res))
     write_json(res, json_out)
     accuracy.plot(res, png)

@@ -26,21 +26,26 @@ from pathlib import Path
 
 import numpy as np
 
-from cfsgen.config import Bending, Discretisation, Inflation, Scene
+from cfsgen.config import FAMILIES, Bending, Discretisation, Inflation, Scene
 from cfsgen.scenes import builtin_scene
 from cfsgen.solvers.mechanics import Mechanics
 
 TARGETS = {"tip": 0.005, "raw": 0.01, "calibrated": 0.02}
 
 
-def _example(scene: Scene):
+def _example(scene: Scene, family: str | None = None):
+    """The paper's example episode of ``family`` (default: inflation for chamber scenes, else bending)."""
+    if family is not None:
+        if family not in scene.families:
+            raise ValueError(f"scene {scene.name!r} has no family {family!r}; it has {', '.join(scene.families)}")
+        return FAMILIES[family]()
     return Inflation() if scene.geometry.chamber is not None else Bending()
 
 
-def _mech_run(scene: Scene, level: int):
+def _mech_run(scene: Scene, level: int, family: str | None = None):
     sc = scene.model_copy(update={"discretisation": Discretisation(level=level)})
     mech = Mechanics(sc)
-    fam = _example(sc)
+    fam = _example(sc, family)
     list(mech.episode(fam, frames=1))  # warm-up (numba compile)
     t0 = time.perf_counter()
     recs = list(mech.episode(fam))
@@ -54,16 +59,18 @@ def _quantity(scene: Scene, rec) -> np.ndarray:
     return np.array([rec.chamber_volume]) if scene.geometry.chamber is not None else rec.tip_displacement
 
 
-def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "draft", "coarse", "medium", "fine"), frames=None) -> dict:
-    """Measure every level; the electrostatics sweep uses the finest mechanics level's deformation."""
+def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "draft", "coarse", "medium", "fine"), frames=None,
+        family: str | None = None) -> dict:
+    """Measure every level on the paper's example of ``family``; the electrostatics sweep uses the finest
+    mechanics level's deformation."""
     from cfsgen.solvers.electrostatics import get_solver, rest_capacitances
 
     base = builtin_scene(scene_name)
-    n = _example(base).frames
+    n = _example(base, family).frames
     frames = list(frames or sorted({n // 4, n // 2, 3 * n // 4, n}))
     mech_rows = []
     for lv in mech_levels:
-        sc, mech, recs, wall = _mech_run(base, lv)
+        sc, mech, recs, wall = _mech_run(base, lv, family)
         mech_rows.append(
             {
                 "level": lv,
@@ -139,6 +146,7 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "d
     return {
         "benchmark": "accuracy",
         "scene": scene_name,
+        "family": _example(base, family).family,
         "frames": frames,
         "targets": TARGETS,
         "machine": {"cpus": __import__("os").cpu_count(), "platform": platform.platform()},
@@ -153,7 +161,7 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "d
 
 def format_table(res: dict) -> str:
     q = "chamber volume" if res["scene"] == "actuator" else "tip displacement"
-    out = [f"scene {res['scene']}, frames {res['frames']}", "", f"| mechanics level | dofs | ms/frame | Newton | err {q} | peak RSS (MB) |", "|---|---|---|---|---|---|"]
+    out = [f"scene {res['scene']}, {res.get('family', 'example')} example, frames {res['frames']}", "", f"| mechanics level | dofs | ms/frame | Newton | err {q} | peak RSS (MB) |", "|---|---|---|---|---|---|"]
     for r in res["mechanics"]:
         out.append(f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.1f} | {r['newton_mean']:.2f} | {100 * r['err_tip']:.3f} % | {r['maxrss_MB']:.0f} |")
     raw = "err raw C (anchored)" if res.get("rest_anchor") == "bem" else "err raw C"
