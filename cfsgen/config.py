@@ -197,7 +197,8 @@ class Discretisation(_Frozen):
     when given, override it.  ``electrostatics_level`` names the
     capacitance solver's preset (see :mod:`cfsgen.solvers.electrostatics.levels`).
     Both defaults are our choice.  The mechanics default (level 0) is the
-    fastest within the accuracy target (``cfs-bench mechanics``, 0.22 %); the
+    fastest within the accuracy target on the bending example (``cfs-bench
+    mechanics``, 0.22 %), not on twist_bend (3.1 %, level 1: 0.20 %); the
     electrostatics default (``fast``) is the fastest level within the tip
     (0.5 %) and raw-readout (1 %) targets once absolute readouts are anchored
     to the open-space rest value (``rest_anchor = "bem"``: 0.13 % from the
