@@ -199,14 +199,14 @@ class Discretisation(_Frozen):
     Both defaults are our choice.  The mechanics default (level 0) is the
     fastest within the accuracy target on the bending example (``cfs-bench
     mechanics``, 0.22 %), not on twist_bend (3.1 %, level 1: 0.20 %); the
-    electrostatics default (``fast``) is the fastest level within the tip
-    (0.5 %) and raw-readout (1 %) targets once absolute readouts are anchored
+    electrostatics default (``fast``) is the fastest level within the
+    raw-readout target (1 %) once absolute readouts are anchored
     to the open-space rest value (``rest_anchor = "bem"``: 0.13 % from the
     anchored ``fine`` level on the paper's bending example).  No level below
     the reference meets the third target, 2 % of *each* readout's range for
     calibrated readouts (``fast`` 76 %, ``coarse`` 29 %, ``medium`` 7.7 %,
     set by the opposite pairs whose range is 5e-4), so that target does not
-    single out a level; ``fast`` is within it for the median readout (1.4 %)
+    single out a level; ``fast`` is within it for the median readout (1.65 %)
     and within 1.5 % of the largest range, and runs the paper's datasets in
     1.5 h instead of 12 h (BENCHMARKS.md, "Run time against error").
     ``rest_anchor`` says where the absolute readouts' rest value comes from

@@ -42,10 +42,9 @@ def _example(scene: Scene, family: str | None = None):
     return Inflation() if scene.geometry.chamber is not None else Bending()
 
 
-def _mech_run(scene: Scene, level: int, family: str | None = None):
+def _mech_run(scene: Scene, level: int, fam):
     sc = scene.model_copy(update={"discretisation": Discretisation(level=level)})
     mech = Mechanics(sc)
-    fam = _example(sc, family)
     list(mech.episode(fam, frames=1))  # warm-up (numba compile)
     t0 = time.perf_counter()
     recs = list(mech.episode(fam))
@@ -66,11 +65,12 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "d
     from cfsgen.solvers.electrostatics import get_solver, rest_capacitances
 
     base = builtin_scene(scene_name)
-    n = _example(base, family).frames
+    example = _example(base, family)
+    n = example.frames
     frames = list(frames or sorted({n // 4, n // 2, 3 * n // 4, n}))
     mech_rows = []
     for lv in mech_levels:
-        sc, mech, recs, wall = _mech_run(base, lv, family)
+        sc, mech, recs, wall = _mech_run(base, lv, example)
         mech_rows.append(
             {
                 "level": lv,
@@ -128,9 +128,10 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "d
         r["err_raw_fem"] = float(np.max(np.abs(C - refC) / np.abs(refC)))
         # what an episode reports: C_open (1 + c) (or the FEM's C without the anchor)
         r["err_raw"] = r["err_raw_fem"] if C_open is None else float(np.max(np.abs(c - refc) / (1.0 + refc)))
-        r["readouts_within_calibrated_target"] = int(np.sum(np.max(np.abs(c - refc), axis=0) <= TARGETS["calibrated"] * span))
-        r["err_calibrated_median_readout"] = float(np.median(np.max(np.abs(c - refc), axis=0) / np.maximum(span, 1e-300)))
-        r["err_calibrated"] = float(np.max(np.abs(c - refc) / np.maximum(span, 1e-300)))
+        per_readout = np.max(np.abs(c - refc), axis=0) / np.maximum(span, 1e-300)  # over frames
+        r["readouts_within_calibrated_target"] = int(np.sum(per_readout <= TARGETS["calibrated"]))
+        r["err_calibrated_median_readout"] = float(np.median(per_readout))
+        r["err_calibrated"] = float(per_readout.max())
         # the same error against the largest readout range: readouts that
         # hardly move (opposite pairs in bending, range ~1e-3 of C) dominate
         # the per-readout figure above
@@ -146,7 +147,7 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "d
     return {
         "benchmark": "accuracy",
         "scene": scene_name,
-        "family": _example(base, family).family,
+        "family": example.family,
         "frames": frames,
         "targets": TARGETS,
         "machine": {"cpus": __import__("os").cpu_count(), "platform": platform.platform()},

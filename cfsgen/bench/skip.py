@@ -94,7 +94,7 @@ def run(es_level: str | None = None) -> dict:
     # truncation of the air and coarsening of the far shells, in anchored readouts
     from dataclasses import replace
 
-    from cfsgen.solvers.electrostatics.levels import resolve_level
+    from cfsgen.solvers.electrostatics.levels import resolve_level, with_coarsened_shells, without_coarsening
 
     lev = resolve_level(sc, es_level)
 
@@ -110,9 +110,9 @@ def run(es_level: str | None = None) -> dict:
     rows.append({"skip": f"truncate the air at {lev.grid.outer:g} m (absorbing condition) instead of 12 m", "skipped_s": t_s, "full_s": t_f,
                  "result_change": change, "note": f"anchored readouts of frame 20; the FEM's own rest value moves by {rest:.1e} ({far.dofs} vs {solver.dofs} dofs)"})
     if lev.grid.coarsen:
-        coarse_lev, full_lev = lev, replace(lev, grid=replace(lev.grid, coarsen=()))
+        coarse_lev, full_lev = lev, without_coarsening(lev)
     else:
-        full_lev, coarse_lev = lev, replace(lev, grid=replace(lev.grid, coarsen=(5 * lev.grid.h_xy, 15 * lev.grid.h_xy)))
+        full_lev, coarse_lev = lev, with_coarsened_shells(lev)
     cs = solver if coarse_lev is lev else CapacitanceSolver(sc, coarse_lev)
     fs = solver if full_lev is lev else CapacitanceSolver(sc, full_lev)
     t_s, t_f, change = anchored_change(cs, fs)

@@ -26,13 +26,14 @@ noisy: repeat a measurement before drawing conclusions from a few percent.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from cfsgen.io import write_json
 
 log = logging.getLogger(__name__)
 
@@ -108,20 +109,22 @@ def recorded_run(folder: str | Path) -> dict:
     """
     from datetime import datetime
 
+    from cfsgen.pipeline.manifest import Manifest
+
     path = Path(folder) / "manifest.json"
-    m = json.loads(path.read_text())
-    done = [e for e in m["episodes"].values() if e["state"] == "done"]
-    failed = sum(e["state"] == "failed" for e in m["episodes"].values())
+    m = Manifest.load(path)
+    done = [e for e in m.episodes.values() if e.state == "done"]
+    failed = sum(e.state == "failed" for e in m.episodes.values())
     if not done:
         raise ValueError(f"{path}: no finished episode")
-    timed = [e for e in done if e.get("updated")]  # finish times (a rerun that skipped one keeps its record)
+    timed = [e for e in done if e.updated]  # finish times (a rerun that skipped one keeps its record)
     if not timed:
         raise ValueError(f"{path}: no finished episode records when it finished")
-    end = [datetime.fromisoformat(e["updated"].replace("Z", "+00:00")).timestamp() for e in timed]
-    start = min(t - e["wall_s"] for t, e in zip(end, timed))
+    end = [datetime.fromisoformat(e.updated.replace("Z", "+00:00")).timestamp() for e in timed]
+    start = min(t - e.wall_s for t, e in zip(end, timed))
     wall = max(end) - start
-    frames = sum(int(e["frames"]) for e in done)
-    run = m.get("run", {})
+    frames = sum(e.frames for e in done)
+    run = m.run or {}
     disc = run.get("scene_config", {}).get("discretisation", {})
     return {
         "folder": str(folder),
@@ -131,7 +134,7 @@ def recorded_run(folder: str | Path) -> dict:
         "frames": frames,
         "wall_s": wall,
         "fps": frames / wall if wall > 0 else float("nan"),
-        "seconds_per_frame_per_worker": sum(e["wall_s"] for e in done) / frames,
+        "seconds_per_frame_per_worker": sum(e.wall_s for e in done) / frames,
         "electrostatics_level": disc.get("electrostatics_level") if run.get("capacitance") else None,
         "first_start": datetime.fromtimestamp(start).astimezone().isoformat(timespec="seconds"),
     }
@@ -188,7 +191,8 @@ def main(argv: list[str] | None = None) -> dict:
         print(_recorded_table(runs))
         record = {"benchmark": "throughput-recorded", "cpu_count": os.cpu_count(), "runs": runs,
                   "command": "python -m cfsgen.bench.throughput " + " ".join(argv if argv is not None else sys.argv[1:])}
-        _write(args.out, record)
+        write_json(record, args.out, indent=1)
+        print(f"written to {args.out}")
         return record
 
     from cfsgen.config import Discretisation
@@ -224,18 +228,6 @@ def main(argv: list[str] | None = None) -> dict:
         "rows": rows,
         "projections": projections,
     }
-    _write(args.out, record)
+    write_json(record, args.out, indent=1)
+    print(f"written to {args.out}")
     return record
-
-
-def _write(out: Path, record: dict) -> None:
-    """Write ``record`` as JSON to ``out`` atomically (temporary file, then rename)."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(record, indent=1))
-    tmp.replace(out)
-    print(f"written to {out}")
-
-
-if __name__ == "__main__":
-    main()

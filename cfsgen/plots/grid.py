@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cfsgen.io import atomic_path
 from cfsgen.solvers.electrostatics.grid import LOCAL_XI, EsGrid
 
 __all__ = ["cross_section_edges", "plot_cross_sections"]
@@ -68,11 +69,9 @@ def plot_cross_sections(grids: dict[str, EsGrid], path: str | Path, z: float = -
     fig.suptitle(f"electrostatic mesh cut at z = {z:g} m (reference configuration)", fontsize=10)
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=130)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=130, format="png")
     plt.close(fig)
-    tmp.replace(path)
     return path
 
 

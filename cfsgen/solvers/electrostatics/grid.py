@@ -320,21 +320,19 @@ def build_grid(scene: Scene, s: GridSettings) -> EsGrid:
             nxt.append(keep if keep[-1] == L[-1] else np.append(keep, L[-1]))
         level_lines.append(nxt)
     level_quads = [face_quads(lines) for lines in level_lines]
-    quads = level_quads[0]
     level_surf = [np.unique(q) for q in level_quads]
     level_pos = []
     for sn in level_surf:
         ps = -np.ones(n_body, dtype=np.int64)
         ps[sn] = np.arange(sn.size)
         level_pos.append(ps)
-    surf = level_surf[0]
 
     centre = 0.5 * (lo + hi)
     half = 0.5 * (hi - lo)
     bcentre = 0.5 * (blo + bhi)
     bhalf = 0.5 * (bhi - blo)
     # shell k (1..n_sh) carries the surface nodes of the layer inside it
-    shell_surf = [surf] + [level_surf[layer_level[k - 1]] for k in range(1, n_sh + 1)]
+    shell_surf = [level_surf[0]] + [level_surf[layer_level[k - 1]] for k in range(1, n_sh + 1)]
     shell_base = np.concatenate([[n_body], n_body + np.cumsum([sn.size for sn in shell_surf[1:]])])
     shell_p = []
     for k in range(1, n_sh + 1):

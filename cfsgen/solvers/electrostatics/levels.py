@@ -34,7 +34,7 @@ from cfsgen.config import Scene
 from cfsgen.solvers.electrostatics.airmap import AirMapSettings
 from cfsgen.solvers.electrostatics.grid import GridSettings
 
-__all__ = ["EsLevel", "resolve_level", "check_level_name", "LEVEL_NAMES", "level_for_h", "graded_level", "geometric_offsets"]
+__all__ = ["EsLevel", "resolve_level", "check_level_name", "with_coarsened_shells", "without_coarsening", "LEVEL_NAMES", "level_for_h", "graded_level", "geometric_offsets"]
 
 # h (m) of the arm's levels, coarse to fine.  The default level (the
 # ``Discretisation.electrostatics_level`` default, our choice) is "fast": see
@@ -64,13 +64,13 @@ _LEAN = {"fast", "lean"}
 # invert under the larger twists (twist_bend 7 and 17 of seed 0 from frames
 # 13 and 27, every map margin): such a frame is solved on the uncoarsened
 # grid instead (CapacitanceSolver, recorded in air_map_variant).
-_COARSENED = {"lean": (5.0, 15.0)}
+LEAN_COARSEN = (5.0, 15.0)  # coarsening offsets of "lean", in units of the level's h
 
 
 def _lean_overrides(h: float, name: str) -> dict:
     out = {"edge_refine": (0.3 * h,), "corner_refine": (0.15 * h,), "first_air": 0.2 * h}
-    if name in _COARSENED:
-        out["coarsen"] = tuple(f * h for f in _COARSENED[name])
+    if name == "lean":
+        out["coarsen"] = tuple(f * h for f in LEAN_COARSEN)
     return out
 
 
@@ -137,6 +137,16 @@ def graded_level(h: float, smallest: float = 1e-4, ratio: float = 0.35, name: st
     """
     g = geometric_offsets(h, smallest, ratio)
     return level_for_h(h, name=name or f"graded-{h * 1e3:g}mm", edge_refine=g, corner_refine=g, first_air=smallest)
+
+
+def with_coarsened_shells(level: EsLevel) -> EsLevel:
+    """``level`` with its far shells coarsened by the "lean" rule (beyond 5 h and 15 h, h = ``grid.h_xy``)."""
+    return replace(level, grid=replace(level.grid, coarsen=tuple(f * level.grid.h_xy for f in LEAN_COARSEN)))
+
+
+def without_coarsening(level: EsLevel) -> EsLevel:
+    """``level`` with every shell carrying the full surface grid (named ``<name>/uncoarsened``)."""
+    return replace(level, name=f"{level.name}/uncoarsened", grid=replace(level.grid, coarsen=()))
 
 
 def check_level_name(name: str) -> str:

@@ -18,7 +18,7 @@ import numpy as np
 from cfsgen.config import Scene
 from cfsgen.solvers.electrostatics.airmap import AirMap, AirMapInvertedError, Displacement
 from cfsgen.solvers.electrostatics.grid import EsGrid, build_grid
-from cfsgen.solvers.electrostatics.levels import EsLevel, resolve_level
+from cfsgen.solvers.electrostatics.levels import EsLevel, resolve_level, without_coarsening
 from cfsgen.solvers.electrostatics.linalg import make_solver
 from cfsgen.solvers.electrostatics.system import EPS0, CondensedSystem
 
@@ -121,7 +121,7 @@ class CapacitanceSolver:
         self._fallback_maps: dict[int, AirMap] = {}
         self._full_grid: CapacitanceSolver | None = None  # built on first use
         self._rest_C: np.ndarray | None = None
-        self.last_grid = self.grid
+        self._last_by: CapacitanceSolver = self  # which grid solved the last frame
         self._args = (linear_solver, excite, outer)
         self.linear = make_solver(linear_solver, self.system.indptr, self.system.indices)
         self.pairs = tuple(scene.readout_pairs())
@@ -147,11 +147,17 @@ class CapacitanceSolver:
     def dofs(self) -> int:
         return self.system.n_free
 
+    @property
+    def last_grid(self) -> EsGrid:
+        """The mesh of the last frame: this level's, or the uncoarsened one it fell back to."""
+        return self._last_by.grid
+
     def last_potential(self, k: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Deformed node positions (3, n_nodes), m, and the potential (n_nodes,), V, of the
-        ``k``-th excitation (electrode ``self.excited[k]`` at 1 V) of the last :meth:`solve`."""
-        if self.last_grid is not self.grid:  # the last frame fell back to the uncoarsened grid
-            return self._full_grid.last_potential(k)
+        ``k``-th excitation (electrode ``self.excited[k]`` at 1 V) of the last :meth:`solve`,
+        on :attr:`last_grid`."""
+        if self._last_by is not self:
+            return self._last_by.last_potential(k)
         x, phi = self.last_solution
         full = np.zeros(x.shape[1])
         full[self.system.free_nodes] = phi[:, k]
@@ -181,18 +187,16 @@ class CapacitanceSolver:
     def _solve_on_full_grid(self, displacement: Displacement, error: AirMapInvertedError) -> CapacitanceResult:
         """The frame on this level without far-shell coarsening (every map inverted on the coarse cells)."""
         if self._full_grid is None:
-            lev = replace(self.level, name=f"{self.level.name}/uncoarsened", grid=replace(self.level.grid, coarsen=()))
             lin, exc, outer = self._args
-            self._full_grid = CapacitanceSolver(self.scene, lev, linear_solver=lin, excite=exc, outer=outer)
+            self._full_grid = CapacitanceSolver(self.scene, without_coarsening(self.level), linear_solver=lin, excite=exc, outer=outer)
         full = self._full_grid
         try:
             res = full.solve(displacement)
         except AirMapInvertedError as e2:
             raise AirMapInvertedError(f"{error}; without coarsening too: {e2}") from None
         log.info("frame solved on the uncoarsened grid (coarse far shells inverted with every map)")
-        solution = full.last_solution
         ratio = self.rest_C() / full.rest_C()  # may solve the rest states (first use)
-        self.last_grid, self.last_solution = full.grid, solution
+        self._last_by = full
         n = 1 + len(self.level.air.fallbacks)
         return replace(res, C=res.C * ratio, level=self.level.name, air_map_variant=n + res.air_map_variant)
 
@@ -246,7 +250,7 @@ class CapacitanceSolver:
         t3 = time.perf_counter()
         tm["factorisation"] = t3 - t2
         phi = self.linear.solve(-a.B[:, self._exc0])
-        self.last_grid = self.grid
+        self._last_by = self
         self.last_solution = (x, phi)  # deformed node positions and free-dof potentials, for output
         Q = self.system.maxwell_rows(a, phi, self._exc0) * EPS0
         t4 = time.perf_counter()

@@ -177,44 +177,16 @@ class CondensedSystem:
         t = mesh.t
         I = np.repeat(t.T, 8, axis=1).ravel()  # (c, a, b) -> t[a, c]
         J = np.tile(t.T, (1, 8)).ravel()  # (c, a, b) -> t[b, c]
-        fi, fj = fid[I], fid[J]
-        ei, ej = el[I], el[J]
-        kind = np.zeros(I.size, dtype=np.int8)
-        pos = np.zeros(I.size, dtype=np.int64)
-        k1 = (fi >= 0) & (fj >= 0) & (fi <= fj)
-        keys = fi[k1] * nf + fj[k1]
-        # entries touching a hanging node (kind 0 above: it has no fid and is
-        # no electrode), split over the parents
+        # entries touching a hanging node carry none of its own (it has no fid
+        # and is no electrode, so they classify as dropped) and are added again
+        # split over its parents
         hx = self._hanging_entries(I, J, is_hang, hanging) if is_hang.any() else None
-        if hx is not None:
-            src, wt, pi, pj = hx
-            xfi, xfj, xei, xej = fid[pi], fid[pj], el[pi], el[pj]
-            xk1 = (xfi >= 0) & (xfj >= 0) & (xfi <= xfj)
-            keys_all = np.concatenate([keys, xfi[xk1] * nf + xfj[xk1]])
-        else:
-            keys_all = keys
-        ukeys = np.unique(keys_all)
-        kind[k1] = 1
-        pos[k1] = np.searchsorted(ukeys, keys)
-        k2 = (fi >= 0) & (ej >= 0)
-        kind[k2] = 2
-        pos[k2] = fi[k2] * ne + ej[k2]
-        k3 = (ei >= 0) & (ej >= 0)
-        kind[k3] = 3
-        pos[k3] = ei[k3] * ne + ej[k3]
-        self.kind, self.pos = kind, pos
+        src, wt, pi, pj = hx if hx is not None else (None, None, I[:0], J[:0])
+        ukeys = np.unique(np.concatenate([self._upper_keys(fid[I], fid[J], nf), self._upper_keys(fid[pi], fid[pj], nf)]))
+        self.kind, self.pos = self._classify(fid[I], fid[J], el[I], el[J], ukeys, nf, ne)
         self.hanging_entries = None
         if hx is not None:
-            xkind = np.zeros(src.size, dtype=np.int8)
-            xpos = np.zeros(src.size, dtype=np.int64)
-            xkind[xk1] = 1
-            xpos[xk1] = np.searchsorted(ukeys, xfi[xk1] * nf + xfj[xk1])
-            xk2 = (xfi >= 0) & (xej >= 0)
-            xkind[xk2] = 2
-            xpos[xk2] = xfi[xk2] * ne + xej[xk2]
-            xk3 = (xei >= 0) & (xej >= 0)
-            xkind[xk3] = 3
-            xpos[xk3] = xei[xk3] * ne + xej[xk3]
+            xkind, xpos = self._classify(fid[pi], fid[pj], el[pi], el[pj], ukeys, nf, ne)
             keep = xkind > 0
             self.hanging_entries = (src[keep], wt[keep], xkind[keep], xpos[keep])
         rows = ukeys // nf
@@ -224,6 +196,34 @@ class CondensedSystem:
         self.eps = np.asarray(eps_r, dtype=float)
         use_robin = outer == "robin" and self.outer_facets.size > 0 and reference_robin
         self.robin = self._robin_data() if use_robin else np.zeros(ukeys.size)
+
+    @staticmethod
+    def _upper_keys(fi, fj, nf):
+        """Keys fi * nf + fj of the free-free entries in the upper triangle."""
+        k1 = (fi >= 0) & (fj >= 0) & (fi <= fj)
+        return fi[k1] * nf + fj[k1]
+
+    @staticmethod
+    def _classify(fi, fj, ei, ej, ukeys, nf, ne):
+        """Where each entry (free ids fi, fj; electrode ids ei, ej; -1 if none) goes: ``kind``, ``pos``.
+
+        kind 1: upper triangle of the free-free block, ``pos`` into ``ukeys``
+        (the CSR data); kind 2: free row, electrode column, ``pos`` into B
+        (n_free, n_el); kind 3: electrode-electrode, ``pos`` into D; kind 0:
+        dropped (a lower-triangle twin, or a Dirichlet row).
+        """
+        kind = np.zeros(fi.size, dtype=np.int8)
+        pos = np.zeros(fi.size, dtype=np.int64)
+        k1 = (fi >= 0) & (fj >= 0) & (fi <= fj)
+        kind[k1] = 1
+        pos[k1] = np.searchsorted(ukeys, fi[k1] * nf + fj[k1])
+        k2 = (fi >= 0) & (ej >= 0)
+        kind[k2] = 2
+        pos[k2] = fi[k2] * ne + ej[k2]
+        k3 = (ei >= 0) & (ej >= 0)
+        kind[k3] = 3
+        pos[k3] = ei[k3] * ne + ej[k3]
+        return kind, pos
 
     @staticmethod
     def _hanging_entries(I, J, is_hang, hanging):
