@@ -97,10 +97,11 @@ class WorkflowConfig(BaseModel):
 #: Named presets; "ci" is the small configuration that CI runs end to end.
 PRESETS: dict[str, dict] = {
     "paper": {},
-    # the paper's datasets and models at the "fast" electrostatics level (the
-    # default; configs/arm-fast.toml makes it explicit): 90 min on 2 cores
+    # the paper's datasets and models at the "fast" electrostatics level
+    # (configs/arm-fast.toml): 90 min on 2 cores
     "paper-fast": {"scene_config": "configs/arm-fast.toml", "out": "data-fast", "runs": "runs-fast"},
-    # the same at the "lean" level (configs/arm-lean.toml): far shells coarsened
+    # the same at the "lean" level, the default (configs/arm-lean.toml makes it
+    # explicit): far shells coarsened, 42 min on 2 cores
     "paper-lean": {"scene_config": "configs/arm-lean.toml", "out": "data-lean", "runs": "runs-lean"},
     "ci": {
         "out": "build/ci/data",

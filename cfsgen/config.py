@@ -196,25 +196,28 @@ class Discretisation(_Frozen):
     :func:`cfsgen.solvers.mesh.mechanics_cells`); the explicit cell counts,
     when given, override it.  ``electrostatics_level`` names the
     capacitance solver's preset (see :mod:`cfsgen.solvers.electrostatics.levels`).
-    Both defaults are our choice.  The mechanics default (level 0) is the
-    fastest within the accuracy target on the bending example (``cfs-bench
-    mechanics``, 0.22 %), not on twist_bend (3.1 %, level 1: 0.20 %); the
-    electrostatics default (``fast``) is the fastest level within the
-    raw-readout target (1 %) once absolute readouts are anchored
-    to the open-space rest value (``rest_anchor = "bem"``: 0.13 % from the
-    anchored ``fine`` level on the paper's bending example).  No level below
-    the reference meets the third target, 2 % of *each* readout's range for
-    calibrated readouts (``fast`` 76 %, ``coarse`` 29 %, ``medium`` 7.7 %,
-    set by the opposite pairs whose range is 5e-4), so that target does not
-    single out a level; ``fast`` is within it for the median readout (1.65 %)
-    and within 1.5 % of the largest range, and runs the paper's datasets in
-    1.5 h instead of 12 h (BENCHMARKS.md, "Run time against error").
+    Both defaults are our choice.  ``level`` defaults to 0 here; the arm
+    scene sets 1 (2 x 2 x 10 quadratic cells), the coarsest within the 0.5 %
+    tip-displacement target on both paper examples (0.10 % bending, 0.21 %
+    twist_bend; level 0 is 3.1 % off on twist_bend), see
+    :data:`cfsgen.solvers.mesh.SOLID_LEVELS`.  The electrostatics default
+    (``lean``) is the fastest level within the raw-readout target (1 %) once
+    absolute readouts are anchored to the open-space rest value
+    (``rest_anchor = "bem"``: 0.17 % from the anchored ``fine`` level on the
+    paper's bending example), and the one that runs the paper's datasets
+    within the 45-minute target on this 2-core machine (``fast``: 90 min).
+    No level below the reference meets the third target, 2 % of *each*
+    readout's range for calibrated readouts (``lean`` 32 %, ``fast`` 76 %,
+    ``medium`` 7.7 %, set by the opposite pairs whose range is 5e-4), so
+    that target does not single out a level; ``lean``'s calibrated readouts
+    are within 1.9 % of the largest range (``fast``: 1.5 %), see
+    BENCHMARKS.md, "Run time against error".
     ``rest_anchor`` says where the absolute readouts' rest value comes from
     (the calibrated readouts are the FEM's own in either case).
     """
 
     level: int = Field(0, ge=0, le=5)
-    electrostatics_level: str = Field("fast", description="electrostatics preset: lean, fast, draft, coarse, medium, fine, finest")
+    electrostatics_level: str = Field("lean", description="electrostatics preset: lean, fast, draft, coarse, medium, fine, finest")
     cells_xy: int | None = Field(None, ge=1)
     cells_z: int | None = Field(None, ge=1)
     quadrature_order: int = Field(5, ge=3, le=9, description="exact polynomial degree")

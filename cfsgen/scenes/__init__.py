@@ -9,6 +9,7 @@ from __future__ import annotations
 from cfsgen.config import (
     SVK,
     Box,
+    Discretisation,
     Electrode,
     Geometry,
     Ogden,
@@ -39,6 +40,11 @@ def arm() -> Scene:
         electrodes=tuple(electrodes),
         layers=tuple(tuple(range(4 * k + 1, 4 * k + 5)) for k in range(4)),
         families=("bending", "twist_bend", "twist_elongate"),
+        # Mechanics level 1 (2 x 2 x 10 quadratic cells), our choice: the
+        # coarsest within 0.5 % of the tip displacement on both paper examples
+        # (level 0, one cell across, is 3.1 % off under twist_bend's warping);
+        # see cfsgen.solvers.mesh.SOLID_LEVELS and BENCHMARKS.md.
+        discretisation=Discretisation(level=1),
     )
 
 

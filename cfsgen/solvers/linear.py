@@ -25,25 +25,48 @@ def splu_factorize(A: sp.csr_matrix) -> Solve:
 
 
 class PardisoFactorizer:
-    """MKL Pardiso through pypardiso (x86_64 only), one solver instance reused.
+    """MKL Pardiso (real non-symmetric, mtype 11), symbolic analysis kept per pattern.
 
-    Creating a ``PyPardisoSolver`` searches the disk for the MKL library
-    (~0.6 s, measured), so an instance is kept and re-factorises every new
-    tangent.  Real non-symmetric mode (mtype 11): measured faster here than
-    the symmetric modes on these tangents, and safe for follower-pressure ones.
+    Newton's tangents share one sparsity pattern for a whole episode, so the
+    ordering and symbolic factorisation are done once
+    (:class:`cfsgen.solvers.pardiso.Pardiso`) and every tangent is only
+    factorised numerically: 2 ms instead of 38 ms on the arm's level-1
+    tangent.  Non-symmetric mode is safe for follower-pressure tangents.  A
+    ``solve`` returned for an earlier tangent stays valid after later ones:
+    it re-factorises its own matrix if the factors were replaced.
     Not thread-safe: use one per thread or process.
     """
 
     def __init__(self) -> None:
-        import pypardiso
+        self._pardiso = None
+        self._current: object | None = None  # token of the matrix now factorised
 
-        self._solver = pypardiso.PyPardisoSolver(mtype=11)
+    def _solver_for(self, A: sp.csr_matrix):
+        from cfsgen.solvers.pardiso import NONSYMMETRIC, Pardiso
+
+        p = self._pardiso
+        if p is None or p.n != A.shape[0] or not (np.array_equal(p.ia, A.indptr) and np.array_equal(p.ja, A.indices)):
+            p = self._pardiso = Pardiso(A.indptr, A.indices, mtype=NONSYMMETRIC)
+        return p
 
     def __call__(self, A: sp.csr_matrix) -> Solve:
         A = sp.csr_matrix(A)
-        solver = self._solver
-        solver.factorize(A)
-        return lambda b: solver.solve(A, b)
+        A.sort_indices()
+        if not np.diff(A.indptr).all():
+            raise np.linalg.LinAlgError("tangent has an empty row")
+        data = np.array(A.data, dtype=float)
+        pardiso = self._solver_for(A)
+        token = object()
+        pardiso.factorize(data)
+        self._current = token
+
+        def solve(b: np.ndarray) -> np.ndarray:
+            if self._current is not token or self._pardiso is not pardiso:
+                pardiso.factorize(data)
+                self._current = token
+            return pardiso.solve(np.asarray(b, dtype=float))
+
+        return solve
 
 
 def _has_pardiso() -> bool:
@@ -60,8 +83,8 @@ FACTORIZERS: dict[str, Callable[[], Callable[[sp.csr_matrix], Solve]]] = {
     "pardiso": PardisoFactorizer,
 }
 
-# Pardiso factorises the arm's level-1 tangent (3,000 dofs) in ~3 ms against
-# ~21 ms for SuperLU (measured by ``cfs-bench mechanics``); SuperLU is the fallback.
+# Pardiso factorises the arm's level-1 tangent (2,928 unknowns) numerically in
+# 2 ms once analysed, against 24 ms for SuperLU (measured); SuperLU is the fallback.
 def default_factorizer() -> Callable[[sp.csr_matrix], Solve]:
     """A new instance of the default factorizer (Pardiso if available, else SuperLU)."""
     return PardisoFactorizer() if _has_pardiso() else splu_factorize

@@ -43,20 +43,36 @@ def axis_nodes(breaks: list[float], h: float) -> np.ndarray:
     return np.concatenate(pieces)
 
 
+# (cells across the section, cells along the body) per level, solid bodies.
+# Our choice, measured on the arm's examples (cfs-bench mechanics, tip
+# displacement against level 3 over frames 10-40): one cell across the
+# section (level 0) resolves bending (0.22 %) but not the section's warping
+# under a large twist (3.1 % on twist_bend); two cells of aspect ratio 2
+# (level 1, the arm's default) give 0.10 % and 0.21 % for about 3x the time.
+SOLID_LEVELS: tuple[tuple[int, int], ...] = ((1, 10), (2, 10), (2, 20), (3, 30), (4, 40), (6, 60))
+# cells through each chamber wall per level, chamber bodies
+WALL_LEVELS: tuple[int, ...] = (1, 2, 3, 4, 6, 8)
+
+
 def mechanics_cells(scene: Scene, disc: Discretisation | None = None) -> dict[str, float]:
     """Cell-size targets of the mechanics mesh for a discretisation level.
 
-    Arm: ``cells_xy`` quadratic cells across the 100 mm section and
-    ``cells_z`` = 10 ``cells_xy`` along its length (aspect ratio 1).
-    Actuator: ``cells_xy`` cells through each 3 mm wall and a matching
-    in-plane size.  These presets are our choice; ``cfs-bench`` measures them.
+    Solid bodies (the arm): ``(cells_xy, cells_z)`` quadratic cells across
+    the section and along the length from :data:`SOLID_LEVELS`; explicit
+    ``cells_xy`` without ``cells_z`` gives ``cells_z = 10 cells_xy`` (aspect
+    ratio 1).  Chamber bodies (the actuator): ``cells_xy`` cells through each
+    3 mm wall from :data:`WALL_LEVELS`, and a matching in-plane size.  These
+    presets are our choice; ``cfs-bench mechanics`` measures them.
     """
     disc = disc or scene.discretisation
-    nxy = disc.cells_xy or (1, 2, 3, 4, 6, 8)[disc.level]
     size = scene.geometry.body.size
     if scene.geometry.chamber is None:
-        nz = disc.cells_z or 10 * nxy
+        nxy, nz = SOLID_LEVELS[disc.level]
+        if disc.cells_xy is not None:
+            nxy, nz = disc.cells_xy, 10 * disc.cells_xy
+        nz = disc.cells_z or nz
         return {"h_x": size[0] / nxy, "h_y": size[1] / nxy, "h_z": size[2] / nz}
+    nxy = disc.cells_xy or WALL_LEVELS[disc.level]
     wall = min(
         min(c - b for b, c in zip(scene.geometry.body.lo, scene.geometry.chamber.lo)),
         min(b - c for b, c in zip(scene.geometry.body.hi, scene.geometry.chamber.hi)),

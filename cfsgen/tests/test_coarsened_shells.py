@@ -22,7 +22,7 @@ from cfsgen.scenes import arm
 from cfsgen.solvers.electrostatics import CapacitanceSolver
 from cfsgen.solvers.electrostatics.grid import build_grid
 from cfsgen.solvers.electrostatics.kernels import scatter_weighted, scatter_weighted_numpy
-from cfsgen.solvers.electrostatics.levels import resolve_level
+from cfsgen.solvers.electrostatics.levels import LEAN_EXTRA_FALLBACK, resolve_level
 from cfsgen.solvers.electrostatics.standin import bend, compose, rigid
 from cfsgen.solvers.electrostatics.system import CondensedSystem
 from cfsgen.tests.test_electrostatics import TEST_LEVEL, _full_matrix
@@ -150,4 +150,7 @@ def test_frame_falls_back_to_the_uncoarsened_grid(coarse_solver):
 def test_lean_level_coarsens_the_fast_level():
     sc = arm()
     lean, fast = resolve_level(sc, "lean"), resolve_level(sc, "fast")
-    assert lean.grid.coarsen and replace(lean.grid, coarsen=()) == fast.grid and lean.air == fast.air
+    assert lean.grid.coarsen and replace(lean.grid, coarsen=()) == fast.grid
+    # the same map, with one more fallback margin pair tried last
+    assert lean.air.fallbacks[:-1] == fast.air.fallbacks and replace(lean.air, fallbacks=fast.air.fallbacks) == fast.air
+    assert lean.air.fallbacks[-1] == LEAN_EXTRA_FALLBACK

@@ -86,11 +86,11 @@ def test_selective_reduced_integration_flag(tmp_path: Path):
 
 
 def test_electrostatics_level_names(tmp_path: Path):
-    """The default is "fast" (our choice); an unknown name, or the retired alias
+    """The default is "lean" (our choice); an unknown name, or the retired alias
     "default", is rejected naming the field, and the message says what to use."""
     from cfsgen.config import Discretisation
 
-    assert Discretisation().electrostatics_level == "fast"
+    assert Discretisation().electrostatics_level == "lean"
     for bad, text in (("default", "the former default is 'coarse'"), ("ultra", "known: lean, fast")):
         p = tmp_path / f"{bad}.toml"
         p.write_text(f'base = "arm"\n[discretisation]\nelectrostatics_level = "{bad}"\n')

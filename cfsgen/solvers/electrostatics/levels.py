@@ -8,7 +8,7 @@ boundary element open-space value: +12.5 % fast, +6.9 % draft, +5.1 %
 coarse, +3.2 % medium, +2.4 % fine for the arm's adjacent pairs, which the
 episodes' anchoring removes) and ``cfs-bench accuracy``; every value can be
 overridden by passing an :class:`EsLevel`.  From coarse to fine: ``lean``
-(``fast`` with coarsened far shells), ``fast`` (the default), ``draft``,
+(``fast`` with coarsened far shells; the default), ``fast``, ``draft``,
 ``coarse``, ``medium``, ``fine``, ``finest``.
 
 Arm-like scenes (a solid bar) scale everything with one length ``h``: body
@@ -37,7 +37,7 @@ from cfsgen.solvers.electrostatics.grid import GridSettings
 __all__ = ["EsLevel", "resolve_level", "check_level_name", "with_coarsened_shells", "without_coarsening", "LEVEL_NAMES", "level_for_h", "graded_level", "geometric_offsets"]
 
 # h (m) of the arm's levels, coarse to fine.  The default level (the
-# ``Discretisation.electrostatics_level`` default, our choice) is "fast": see
+# ``Discretisation.electrostatics_level`` default, our choice) is "lean": see
 # cfsgen.config.Discretisation for why.
 _ARM_H = {"lean": 0.02, "fast": 0.02, "draft": 0.02, "coarse": 0.0125, "medium": 0.007, "fine": 0.005, "finest": 0.0035}
 # the actuator is ~5x smaller: its h (m), walls of 3 mm get cells <= h_wall
@@ -46,8 +46,8 @@ LEVEL_NAMES = tuple(_ARM_H)  # integer levels index this, coarse to fine
 # The former alias "default" (= "coarse" until the default became "fast") is
 # refused with a message rather than silently re-pointed, so that a config
 # file naming it cannot change meaning without its author noticing.
-_RENAMED = {"default": "'default' is no longer a level name: the default is now 'fast'; the former default is 'coarse'"}
-# "fast" (the default): the draft cell size with one grading line per edge
+_RENAMED = {"default": "'default' is no longer a level name: the default is now 'lean'; the former default is 'coarse'"}
+# "fast": the draft cell size with one grading line per edge
 # (and a first air shell of 0.2 h): arm 34k instead of 84k dofs, 0.2-0.25 s
 # per frame.  Faster-growing shells (2.0) were tried and inverted the air map
 # in the twist episodes.  Measured on the paper's bending example against
@@ -63,7 +63,12 @@ _LEAN = {"fast", "lean"}
 # 1.5 h moves them by 1.5 %, from 5 h alone by 0.24 %).  The coarse cells
 # invert under the larger twists (twist_bend 7 and 17 of seed 0 from frames
 # 13 and 27, every map margin): such a frame is solved on the uncoarsened
-# grid instead (CapacitanceSolver, recorded in air_map_variant).
+# grid instead (CapacitanceSolver, recorded in air_map_variant).  "lean"
+# tries one more map margin pair first, LEAN_EXTRA_FALLBACK: on the 1,600
+# frames of the first 20 bending and 20 twist_bend episodes of seed 0 it keeps
+# the coarse cells valid on 55 of the 86 frames that invert with the other
+# margins (31 frames of 2 episodes remain, and are solved uncoarsened).
+LEAN_EXTRA_FALLBACK = (0.7, 0.2)  # (curvature_margin, twist_margin)
 LEAN_COARSEN = (5.0, 15.0)  # coarsening offsets of "lean", in units of the level's h
 
 
@@ -174,4 +179,7 @@ def resolve_level(scene: Scene, level: str | int | EsLevel | None = None) -> EsL
         raise ValueError(f"unknown level {level!r}; known: {list(table)}")
     h = table[level]
     extra = _lean_overrides(h, level) if level in _LEAN else {}
-    return level_for_h(h, name=level, chamber=chamber, **extra)
+    out = level_for_h(h, name=level, chamber=chamber, **extra)
+    if level == "lean":
+        out = replace(out, air=replace(out.air, fallbacks=out.air.fallbacks + (LEAN_EXTRA_FALLBACK,)))
+    return out
