@@ -196,7 +196,7 @@ def bench_mechanics(
     json_out: Path = typer.Option(Path("bench-mechanics.json"), "--json", help="Where to write the results."),
     solver: Optional[str] = typer.Option(None, help="Linear solver: pardiso or splu (default: pardiso if available)."),
 ) -> None:
-    """Bending example at several mechanics levels: tip displacement, time per frame, Newton iterations."""
+    """The bending and twist_bend examples at several mechanics levels: tip displacement, time per frame, Newton iterations."""
     from cfsgen.bench import mechanics as bm
 
     try:
@@ -228,6 +228,15 @@ def bench_reference(ctx: typer.Context) -> None:
 
     sys.argv = ["cfs-bench reference", *ctx.args]
     reference.main()
+
+
+@bench_app.command("deformed", context_settings=_PASS_THROUGH)
+def bench_deformed(ctx: typer.Context) -> None:
+    """Deformed frames: the finite element readouts against the boundary element method on the deformed body."""
+    from cfsgen.bench import deformed
+
+    sys.argv = ["cfs-bench deformed", *ctx.args]
+    deformed.main()
 
 
 @bench_app.command("stress")

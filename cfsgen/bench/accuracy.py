@@ -144,6 +144,11 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "d
     default_es = next(
         (r["level"] for r in es_rows if r["err_raw"] <= TARGETS["raw"] and r["err_calibrated"] <= TARGETS["calibrated"]), None
     )
+    # the reference itself meets every target by construction: say whether a
+    # level below it does, and which is the fastest meeting the others
+    below_ref = es_rows[:-1]
+    es_tip_raw = next((r["level"] for r in below_ref if r["err_raw"] <= TARGETS["raw"]), None)
+    es_calibrated = [r["level"] for r in below_ref if r["err_calibrated"] <= TARGETS["calibrated"]]
     return {
         "benchmark": "accuracy",
         "scene": scene_name,
@@ -153,7 +158,11 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "d
         "machine": {"cpus": __import__("os").cpu_count(), "platform": platform.platform()},
         "mechanics": mech_rows,
         "electrostatics": es_rows,
-        "chosen": {"mechanics_level": default_mech, "electrostatics_level": default_es},
+        "chosen": {"mechanics_level": default_mech, "electrostatics_level": default_es,
+                   "electrostatics_level_raw_target": es_tip_raw,
+                   "electrostatics_levels_below_reference_within_calibrated_target": es_calibrated},
+        "scene_default": {"mechanics_level": base.discretisation.level,
+                          "electrostatics_level": base.discretisation.electrostatics_level},
         "rest_anchor": anchor,
         "C_open_pF": None if C_open is None else C_open.tolist(),
         "note": "errors against the finest level of each solver; the electrostatics sweep runs on the finest mechanics",
@@ -163,21 +172,30 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "d
 def format_table(res: dict) -> str:
     q = "chamber volume" if res["scene"] == "actuator" else "tip displacement"
     out = [f"scene {res['scene']}, {res.get('family', 'example')} example, frames {res['frames']}", "", f"| mechanics level | dofs | ms/frame | Newton | err {q} | peak RSS (MB) |", "|---|---|---|---|---|---|"]
+    default = res.get("scene_default", {})
+
+    def mark(level, key):
+        return f"**{level}** (default)" if default.get(key) == level else str(level)
+
     for r in res["mechanics"]:
-        out.append(f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.1f} | {r['newton_mean']:.2f} | {100 * r['err_tip']:.3f} % | {r['maxrss_MB']:.0f} |")
+        out.append(f"| {mark(r['level'], 'mechanics_level')} | {r['dofs']} | {r['ms_per_frame']:.1f} | {r['newton_mean']:.2f} | {100 * r['err_tip']:.3f} % | {r['maxrss_MB']:.0f} |")
     raw = "err raw C (anchored)" if res.get("rest_anchor") == "bem" else "err raw C"
     out += ["", f"| electrostatics level | dofs | ms/frame | assembly / factorisation / solves (ms) | {raw} | err raw C (FEM's own) | err calibrated (of range) | readouts within 2 % | (median readout) | (of largest range) | err C_rest (FEM) | peak RSS (MB) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in res["electrostatics"]:
         t = r["timings_ms"]
         parts = " / ".join(f"{t.get(k, float('nan')):.0f}" for k in ("assembly", "factorisation", "solves"))
         out.append(
-            f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.0f} | {parts} | {100 * r['err_raw']:.2f} % | {100 * r['err_raw_fem']:.2f} % | "
+            f"| {mark(r['level'], 'electrostatics_level')} | {r['dofs']} | {r['ms_per_frame']:.0f} | {parts} | {100 * r['err_raw']:.2f} % | {100 * r['err_raw_fem']:.2f} % | "
             f"{100 * r['err_calibrated']:.2f} % | {r['readouts_within_calibrated_target']}/{len(r['C_rest_pF'])} | "
             f"{100 * r['err_calibrated_median_readout']:.2f} % | {100 * r.get('err_calibrated_of_largest_range', float('nan')):.2f} % | "
             f"{100 * r['err_rest']:.2f} % | {r['maxrss_MB']:.0f} |"
         )
     c = res["chosen"]
     out += ["", f"fastest within targets {res['targets']}: mechanics level {c['mechanics_level']}, electrostatics level {c['electrostatics_level']}"]
+    if "electrostatics_level_raw_target" in c:
+        below = c["electrostatics_levels_below_reference_within_calibrated_target"]
+        out.append(f"fastest electrostatics level within the raw target: {c['electrostatics_level_raw_target']}; "
+                   f"levels below the reference within the calibrated target: {', '.join(below) if below else 'none'}")
     return "\n".join(out)
 
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["FAR", "panel_integrals", "panel_integrals_numpy", "rect_potential_numpy", "rect_gradient_numpy"]
+__all__ = ["FAR", "panel_integrals", "panel_integrals_numpy", "panel_pair", "rect_potential_numpy", "rect_gradient_numpy"]
 
 FAR = 8.0  # distance / diagonal above which the 2 x 2 Gauss rule is used
 _G = 0.5 / np.sqrt(3.0)  # Gauss points at +-1/sqrt(3) of the half-width
@@ -153,7 +153,7 @@ def _at(a, b, z):
 
 
 @numba.njit(cache=True)
-def _pair(x, nv, lo, hi, k, far):
+def panel_pair(x, nv, lo, hi, k, far):
     """(I, grad I . nv) of the panel ``lo..hi`` (normal axis ``k``) at the target ``x``."""
     ip = (k + 1) % 3
     iq = (k + 2) % 3
@@ -198,50 +198,5 @@ def panel_integrals(targets, normals, lo, hi, axis, far=FAR):
     Dn = np.empty((n, m))
     for i in numba.prange(n):
         for j in range(m):
-            I[i, j], Dn[i, j] = _pair(targets[i], normals[i], lo[j], hi[j], axis[j], far)
+            I[i, j], Dn[i, j] = panel_pair(targets[i], normals[i], lo[j], hi[j], axis[j], far)
     return I, Dn
-
-
-@numba.njit(cache=True, parallel=True)
-def folded_system(targets, normals, lo, hi, axis, perm, chi, row_kind, coef, e_rows, far=FAR):
-    """The collocation matrix of every symmetry class, assembled on the fundamental panels.
-
-    The panels form orbits under a group of reflections: ``perm[g, j]`` is the
-    index (into ``lo``, ``hi``, ``axis``: all panels) of the image under
-    element ``g`` of fundamental panel ``j``; ``targets``, ``normals``,
-    ``row_kind``, ``coef`` belong to the fundamental panels.  For a charge
-    that transforms as ``s(g j) = chi[c, g] s(j)`` the rows of class ``c`` are
-
-        A[c, i, j] = sum over g of chi[c, g] * (I[i, g j] / (4 pi)       if row_kind[i] == 0
-                                                delta + coef[i] Dn[i, g j] / (4 pi)   if 1)
-
-    (``I``, ``Dn`` as in :func:`panel_integrals`; the delta only for
-    ``g j == i``).  ``E[c, r, j]`` is the same fold of ``Dn`` for the targets
-    ``e_rows`` (indices into the fundamental panels).  With the trivial group
-    (``perm`` one row, the identity; ``chi = [[1]]``) this is the plain
-    collocation matrix.
-    """
-    n = targets.shape[0]
-    n_g = perm.shape[0]
-    n_c = chi.shape[0]
-    A = np.zeros((n_c, n, n))
-    E = np.zeros((n_c, e_rows.shape[0], n))
-    slot = np.full(n, -1)
-    for r in range(e_rows.shape[0]):
-        slot[e_rows[r]] = r
-    f = 1.0 / (4.0 * np.pi)
-    for i in numba.prange(n):
-        for j in range(n):
-            for g in range(n_g):
-                jj = perm[g, j]
-                val, dn = _pair(targets[i], normals[i], lo[jj], hi[jj], axis[jj], far)
-                a = val * f if row_kind[i] == 0 else coef[i] * dn * f
-                for c in range(n_c):
-                    A[c, i, j] += chi[c, g] * a
-                if slot[i] >= 0:
-                    for c in range(n_c):
-                        E[c, slot[i], j] += chi[c, g] * dn
-        if row_kind[i] == 1:
-            for c in range(n_c):
-                A[c, i, i] += 1.0
-    return A, E

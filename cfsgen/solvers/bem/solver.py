@@ -43,7 +43,7 @@ import scipy.linalg as sla
 
 from cfsgen.config import Scene
 from cfsgen.solvers.bem.panels import Panels, PanelSettings, build_panels
-from cfsgen.solvers.bem.rectangle import folded_system
+from cfsgen.solvers.bem.fold import RECTANGLE, folded_system, rectangle_rows
 from cfsgen.solvers.bem.symmetry import (
     Symmetry,
     mirror_axes,
@@ -82,13 +82,18 @@ class BemResult:
     timings: dict = field(default_factory=dict)
 
 
-def maxwell_matrix(p: Panels, n_electrodes: int, sym: Symmetry | None = None) -> tuple[np.ndarray, dict]:
+def maxwell_matrix(p, n_electrodes: int, sym: Symmetry | None = None, assemble=None) -> tuple[np.ndarray, dict]:
     """Maxwell matrix (F) of the electrodes ``0..n_electrodes-1`` carried by the panels ``p``.
 
     Column ``e``: the free charges with electrode ``e`` at 1 V and the others
     at 0 V.  ``sym``: the panels' mirror symmetry (:mod:`.symmetry`); the
     system is then solved class by class on the fundamental panels (exact,
-    ``4^m`` times cheaper).  Returns the matrix and timings (s).
+    ``4^m`` times cheaper).  ``p``: rectangles (:class:`.panels.Panels`),
+    or any panels with ``electrode``, ``eps_behind``, ``eps_front`` and
+    ``areas`` together with ``assemble(perm, chi, row_kind, coef, e_rows)``
+    returning their folded system (:func:`.fold.folded_system`'s ``A, E``;
+    flat quadrilaterals: :mod:`.deformed`).  Returns the matrix and
+    timings (s).
     """
     sym = sym or trivial_symmetry(len(p))
     F, perm, chi = sym.fundamental, sym.perm, sym.chi
@@ -97,11 +102,13 @@ def maxwell_matrix(p: Panels, n_electrodes: int, sym: Symmetry | None = None) ->
     on_e = p.electrode >= 0
     rows_e = np.flatnonzero(on_e[F])  # fundamental electrode panels (indices into F)
     c = 2.0 * (p.eps_behind - p.eps_front) / (p.eps_behind + p.eps_front)
-    A, Dn_e = folded_system(
-        np.ascontiguousarray(p.centroids[F]), np.ascontiguousarray(p.normals[F]), np.ascontiguousarray(p.lo),
-        np.ascontiguousarray(p.hi), p.axis.astype(np.int64), perm, chi, (~on_e[F]).astype(np.int64), c[F],
-        rows_e.astype(np.int64),
-    )
+    if assemble is None:
+        A, Dn_e = folded_system(
+            np.ascontiguousarray(p.centroids[F]), np.ascontiguousarray(p.normals[F]), rectangle_rows(p.lo, p.hi, p.axis),
+            RECTANGLE, perm, chi, (~on_e[F]).astype(np.int64), c[F], rows_e.astype(np.int64),
+        )
+    else:
+        A, Dn_e = assemble(perm, chi, (~on_e[F]).astype(np.int64), np.ascontiguousarray(c[F]), rows_e.astype(np.int64))
     t1 = time.perf_counter()
     # right-hand sides: electrode e at 1 V, projected on each class
     b = (p.electrode[:, None] == np.arange(n_electrodes)[None, :]).astype(float)  # (n, n_e), full

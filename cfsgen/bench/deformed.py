@@ -1,0 +1,162 @@
+"""Deformed frames: the finite element readouts against the boundary element method on the deformed body.
+
+    cfs-bench deformed [--frames 10,20,40] [--vy -4] [--fem-levels lean,fast,draft] [--panels H:DELTA:GROWTH ...]
+
+An independent check of what episodes report on *deformed* frames.  The arm
+is bent in its y-z plane (tip force (0, vy t, 0) N, mechanics at the
+scene's default level), which keeps the mirror plane x = 0, so the boundary
+element solve (:mod:`cfsgen.solvers.bem.deformed`: the rest panels carried
+by the displacement, flat, exact integrals, open space by construction)
+splits into two classes.  For each panel set it reports the relative change
+c = C / C_rest - 1 of every readout on the same panels, and the change of c
+between panel sets (its discretisation error: the faceting of the bent
+surface and the piecewise-constant charge, which largely cancel in c).
+Then each finite element level's calibrated readouts (the same c, on its
+own rest state, as episodes record them) against the finest panel set: per
+readout, the largest error over the frames relative to the readout's
+largest |c|, and the error of the anchored absolute readouts
+C_rest,open (1 + c) (what episodes report).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from cfsgen.config import Bending
+from cfsgen.io import write_json
+from cfsgen.scenes import arm
+from cfsgen.solvers.bem.deformed import capacitances_bem
+from cfsgen.solvers.bem.panels import PanelSettings
+from cfsgen.solvers.mechanics import Mechanics
+
+# panel sets (h, smallest, growth), coarse to fine: our choice, measured by
+# this command (the rest state's default is h = 40 mm, smallest 0.06 mm)
+PANELS = ((0.04, 1e-3, 2.0), (0.02, 5e-4, 2.0), (0.01, 5e-4, 2.0))
+
+
+def _mechanics(frames: list[int], vy: float):
+    sc = arm()
+    mech = Mechanics(sc)
+    load = Bending(vx=0.0, vy=vy, frames=max(frames))
+    recs = list(mech.episode(load))
+    bad = [r.frame for r in recs if not r.converged]
+    if bad:
+        raise RuntimeError(f"mechanics failed at frames {bad}")
+    return sc, mech, {t: recs[t] for t in frames}
+
+
+def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draft"), panels=PANELS) -> dict:
+    from cfsgen.solvers.electrostatics import get_solver, rest_capacitances
+
+    frames = list(frames)
+    sc, mech, recs = _mechanics(frames, vy)
+    tips = {t: (1e3 * recs[t].tip_displacement).tolist() for t in frames}
+    bem_rows = []
+    for h, delta, growth in panels:
+        s = PanelSettings(h=h, smallest=delta, growth=growth)
+        t0 = time.perf_counter()
+        rest = capacitances_bem(sc, s, None, axes=(0,))
+        cs, walls = [], []
+        for t in frames:
+            t1 = time.perf_counter()
+            r = capacitances_bem(sc, s, mech.displacement_function(recs[t].u), axes=(0,))
+            walls.append(time.perf_counter() - t1)
+            cs.append((r.C_pF / rest.C_pF - 1.0).tolist())
+        row = {"h": h, "smallest": delta, "growth": growth, "panels": rest.panels, "C_rest_pF": rest.C_pF.tolist(),
+               "c": cs, "s_per_solve": float(np.median(walls)), "wall_s": time.perf_counter() - t0}
+        bem_rows.append(row)
+        print(f"  BEM h={h * 1e3:g} mm smallest={delta * 1e3:g} mm growth={growth:g}: {rest.panels} panels, "
+              f"{row['s_per_solve']:.1f} s per solve", flush=True)
+    ref_c = np.array(bem_rows[-1]["c"])  # (frames, readouts)
+    scale = np.maximum(np.abs(ref_c).max(axis=0), 1e-12)  # each readout's largest |c| over the frames
+    for row in bem_rows:
+        d = np.abs(np.array(row["c"]) - ref_c)
+        row["change_vs_finest_of_largest"] = float(d.max() / scale.max())
+        row["change_vs_finest_per_readout_median"] = float(np.median(d.max(axis=0) / scale))
+    fem_rows = []
+    for name in fem_levels:
+        solver = get_solver(sc, name)
+        C0 = rest_capacitances(sc, name)
+        cs, times = [], []
+        for t in frames:
+            res = solver.solve(mech.displacement_function(recs[t].u))
+            cs.append((res.C / C0 - 1.0).tolist())
+            times.append(res.timings["total"])
+        c = np.array(cs)
+        per = np.abs(c - ref_c).max(axis=0) / scale
+        fem_rows.append({
+            "level": name, "dofs": int(res.dofs), "ms_per_frame": 1e3 * float(np.median(times)), "c": cs,
+            "err_of_largest": float(np.abs(c - ref_c).max() / scale.max()),
+            "err_per_readout_median": float(np.median(per)), "err_per_readout_max": float(per.max()),
+            "readouts_within_2pc": int(np.sum(per <= 0.02)),
+            # anchored absolute readouts C_open (1 + c): relative error against C_open (1 + c_BEM)
+            "err_anchored": float(np.max(np.abs(c - ref_c) / (1.0 + ref_c))),
+        })
+    return {"benchmark": "deformed", "scene": "arm", "load": {"family": "bending", "vx": 0.0, "vy": vy}, "frames": frames,
+            "tip_mm": tips, "mechanics_level": sc.discretisation.level, "bem": bem_rows, "fem": fem_rows,
+            "pairs": [list(p) for p in sc.readout_pairs()],
+            "largest_c_per_readout": scale.tolist()}
+
+
+def format_table(res: dict) -> str:
+    fr = res["frames"]
+    out = [f"arm bent in the y-z plane: tip force (0, {res['load']['vy']} t, 0) N, frames {fr}, mechanics level {res['mechanics_level']}",
+           "tip displacement (mm): " + "; ".join(f"{t}: ({', '.join(f'{v:.0f}' for v in res['tip_mm'][t])})" for t in fr),
+           "largest |c| over the frames: " + f"{min(res['largest_c_per_readout']):.2e} .. {max(res['largest_c_per_readout']):.2e}",
+           "",
+           "| BEM panels (h / smallest / growth) | panels | s per solve | change of c vs finest (of largest c) | (median readout) |",
+           "|---|---|---|---|---|"]
+    for r in res["bem"]:
+        out.append(f"| {r['h'] * 1e3:g} mm / {r['smallest'] * 1e3:g} mm / {r['growth']:g} | {r['panels']} | {r['s_per_solve']:.1f} | "
+                   f"{100 * r['change_vs_finest_of_largest']:.2f} % | {100 * r['change_vs_finest_per_readout_median']:.2f} % |")
+    out += ["", "| FEM level | dofs | ms/frame | err c (of largest c) | readouts within 2 % of their largest c | (median readout) | (worst readout) | err anchored C |",
+            "|---|---|---|---|---|---|---|---|"]
+    n = len(res["largest_c_per_readout"])
+    for r in res["fem"]:
+        out.append(f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.0f} | {100 * r['err_of_largest']:.2f} % | {r['readouts_within_2pc']}/{n} | "
+                   f"{100 * r['err_per_readout_median']:.2f} % | {100 * r['err_per_readout_max']:.1f} % | {100 * r['err_anchored']:.3f} % |")
+    return "\n".join(out)
+
+
+def _panels(spec: str) -> tuple[float, float, float]:
+    try:
+        h, d, g = (float(v) for v in spec.split(":"))
+        PanelSettings(h=h, smallest=d, growth=g)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"--panels {spec!r}: expected H:SMALLEST:GROWTH in m, e.g. 0.02:5e-4:2 ({err})") from None
+    return h, d, g
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(prog="cfs-bench deformed", description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", default="10,20,40", help="frames of the bend to compare")
+    ap.add_argument("--vy", type=float, default=-4.0, help="tip force rate along y, N per frame")
+    ap.add_argument("--fem-levels", default="lean,fast,draft", help="finite element levels to compare")
+    ap.add_argument("--panels", type=_panels, action="append", help="BEM panel set H:SMALLEST:GROWTH (m), coarse to fine; repeatable")
+    ap.add_argument("--json", default="bench-deformed.json", help="where to write the results")
+    a = ap.parse_args(argv)
+    try:
+        frames = [int(v) for v in a.frames.split(",")]
+    except ValueError:
+        ap.error(f"--frames {a.frames!r}: expected comma-separated integers")
+    if any(f < 1 for f in frames):
+        ap.error("--frames: frames start at 1")
+    from cfsgen.solvers.electrostatics.levels import check_level_name
+
+    levels = [v for v in a.fem_levels.split(",") if v]
+    for v in levels:
+        try:
+            check_level_name(v)
+        except ValueError as err:
+            ap.error(f"--fem-levels: {err}")
+    res = run(frames, a.vy, levels, tuple(a.panels) if a.panels else PANELS)
+    print(format_table(res))
+    write_json(res, a.json)
+    print(f"wrote {a.json}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,148 @@
+"""The boundary element solver on deformed panels: closed forms, invariants, symmetry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from cfsgen.scenes import arm
+from cfsgen.solvers.bem.deformed import capacitances_bem, deformed_panels, rest_corners
+from cfsgen.solvers.bem.panels import PanelSettings, build_panels
+from cfsgen.solvers.bem.polygon import FAR, polygon_integrals_numpy, quad_pair
+from cfsgen.solvers.bem.rectangle import rect_gradient_numpy, rect_potential_numpy
+from cfsgen.solvers.bem.solver import rest_capacitances_bem
+
+# coarse panels: 4,608 on the arm with its three mirror planes, a few seconds per solve
+COARSE = PanelSettings(h=0.05, smallest=4e-3, growth=2.0)
+
+
+def test_polygon_closed_form_equals_the_rectangle_closed_form():
+    """An axis-aligned rectangle as a polygon: the same integrals (both exact) at any target."""
+    rng = np.random.default_rng(0)
+    q = np.array([[0.1, -0.2, 0.0], [0.4, -0.2, 0.0], [0.4, 0.3, 0.0], [0.1, 0.3, 0.0]])
+    targets = rng.normal(size=(40, 3)) * 0.3
+    targets[:10, 2] = 0.0  # on the plane: inside (principal value) and outside
+    for x in targets:
+        I, g = polygon_integrals_numpy(x, q)
+        Ir = rect_potential_numpy(x[0], x[1], x[2], 0.1, 0.4, -0.2, 0.3)
+        gr = np.array(rect_gradient_numpy(x[0], x[1], x[2], 0.1, 0.4, -0.2, 0.3), float)
+        assert I == pytest.approx(Ir, rel=1e-12)
+        np.testing.assert_allclose(g, gr, rtol=1e-10, atol=1e-12 * np.abs(gr).max())
+
+
+def test_polygon_closed_form_against_quadrature_on_a_tilted_triangle():
+    """A triangle in a generic plane against a 2D Gauss-Legendre rule (targets off the triangle)."""
+    v = np.array([[0.1, 0.0, 0.2], [0.5, 0.1, 0.0], [0.2, 0.4, 0.3]])
+    xi, wi = np.polynomial.legendre.leggauss(200)
+    s, ws = 0.5 * (xi + 1), 0.5 * wi
+    # collapsed square (Duffy) map of the unit triangle: (s, t) -> (s (1 - t), s t)
+    S, T = np.meshgrid(s, s, indexing="ij")
+    W = np.outer(ws, ws) * S
+    a, b = S * (1 - T), S * T
+    Y = v[0] + a[..., None] * (v[1] - v[0]) + b[..., None] * (v[2] - v[0])
+    area2 = np.linalg.norm(np.cross(v[1] - v[0], v[2] - v[0]))
+    for x in (np.array([0.3, 0.2, 0.6]), np.array([-0.2, 0.5, 0.1]), np.array([0.3, 0.15, 0.12])):
+        d = Y - x
+        r = np.linalg.norm(d, axis=-1)
+        I_q = area2 * np.sum(W / r)
+        g_q = area2 * np.einsum("ij,ijk->k", W / r**3, d)  # grad_x 1/|x - y| = (y - x) / r^3
+        I, g = polygon_integrals_numpy(x, v)
+        # the smooth integrands converge spectrally: 1e-9 is far above the rule's error
+        assert I == pytest.approx(I_q, rel=1e-9)
+        np.testing.assert_allclose(g, g_q, rtol=1e-8, atol=1e-9 * np.abs(g_q).max())
+
+
+def test_quad_kernel_matches_its_numpy_twin():
+    rng = np.random.default_rng(1)
+    q = np.array([[0.0, 0.0, 0.0], [0.3, 0.05, 0.0], [0.35, 0.3, 0.0], [-0.02, 0.25, 0.0]])
+    R = Rotation.from_rotvec([0.4, -0.2, 0.9]).as_matrix()
+    q = q @ R.T + np.array([0.1, 0.2, -0.3])
+    n = np.cross(q[2] - q[0], q[3] - q[1])
+    n /= np.linalg.norm(n)
+    for x in rng.normal(size=(30, 3)) * 0.5:
+        nv = rng.normal(size=3)
+        I, dn = quad_pair(x, nv, q, 1e9)  # closed form everywhere
+        I_np, g_np = polygon_integrals_numpy(x, q)
+        assert I == pytest.approx(I_np, rel=1e-12)
+        assert dn == pytest.approx(g_np @ nv, rel=1e-10, abs=1e-12 * np.linalg.norm(g_np))
+        # and the far-field rule where it is used: (diagonal / distance)^4 / 100 < 1e-6
+        if np.linalg.norm(x - q.mean(axis=0)) > FAR * np.linalg.norm(q[2] - q[0]):
+            I_far, _ = quad_pair(x, nv, q, FAR)
+            assert I_far == pytest.approx(I_np, rel=1e-6)
+
+
+def test_rest_corners_are_counter_clockwise_about_the_normal():
+    p = build_panels(arm(), COARSE)
+    q = rest_corners(p)
+    n = np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 1])
+    np.testing.assert_allclose(n / np.linalg.norm(n, axis=1, keepdims=True), p.normals, atol=1e-12)
+    np.testing.assert_allclose(q.mean(axis=1), p.centroids, atol=1e-15)
+
+
+def test_undeformed_quads_equal_the_rectangle_solver():
+    sc = arm()
+    ref = rest_capacitances_bem(sc, COARSE)
+    got = capacitances_bem(sc, COARSE, None, axes=(0, 1, 2))
+    # the same integrals (closed forms and far-field rules agree on rectangles)
+    np.testing.assert_allclose(got.C_pF, ref.C_pF, rtol=1e-12)
+
+
+def test_rigid_motion_leaves_every_readout_unchanged():
+    sc = arm()
+    base = capacitances_bem(sc, COARSE, None)
+    R = Rotation.from_rotvec([0.3, -0.5, 0.8]).as_matrix()
+    t = np.array([0.2, -0.1, 0.4])
+    moved = capacitances_bem(sc, COARSE, lambda X: R @ X + t[:, None] - X)
+    # exact integrals of the same panels in new coordinates: round-off only
+    np.testing.assert_allclose(moved.C_pF, base.C_pF, rtol=1e-10)
+
+
+def _bend(kappa: float):
+    """A bend of the arm about the x axis (in the y-z plane), curvature kappa (1/m), about the clamp z = 0.
+
+    Inextensible centre line, sections stay plane and normal to it: the
+    deformation keeps the mirror plane x = 0 (and breaks y = 0 and z = -0.5).
+    """
+
+    def u(X):
+        x, y, z = X
+        th = kappa * z  # z <= 0 along the arm
+        r = 1.0 / kappa - y
+        Y = 1.0 / kappa - r * np.cos(th)
+        Z = r * np.sin(th)
+        return np.stack([np.zeros_like(x), Y - y, Z - z])
+
+    return u
+
+
+def test_symmetric_split_of_a_bend_equals_the_full_solve():
+    sc = arm()
+    u = _bend(1.0)  # radius 1 m: the tip moves by ~0.46 m
+    half = capacitances_bem(sc, COARSE, u, axes=(0,))
+    full = capacitances_bem(sc, COARSE, u, axes=(0,), use_symmetry=False)  # same panels, no split
+    assert half.panels == full.panels
+    # the split is exact: two dense LU solves of the same equations
+    np.testing.assert_allclose(half.C_pF, full.C_pF, rtol=1e-10)
+    rest = capacitances_bem(sc, COARSE, None, axes=(0,))
+    assert np.all(half.C_pF > 0)
+    # bending changes the readouts (electrodes stretch on one side, shrink on the other)
+    assert np.abs(half.C_pF / rest.C_pF - 1).max() > 1e-3
+
+
+def test_a_deformation_without_the_symmetry_is_refused():
+    sc = arm()
+    u = _bend(1.0)
+    with pytest.raises(ValueError, match="not symmetric"):
+        capacitances_bem(sc, COARSE, u, axes=(1,))
+
+
+def test_deformed_panels_are_flat_and_keep_their_normals_outwards():
+    p = build_panels(arm(), COARSE)
+    qp = deformed_panels(p, _bend(1.0))
+    q = qp.quads
+    n = qp.normals
+    h = np.einsum("nck,nk->nc", q - q.mean(axis=1, keepdims=True), n)
+    assert np.abs(h).max() < 1e-14
+    # still outward: the normals of the deformed +y face point (mostly) along the bent +y direction
+    assert np.all(np.einsum("nk,nk->n", n, p.normals) > 0.5)
