@@ -27,10 +27,10 @@ centroid) is regular.  Far from a quadrilateral (distance above
 :data:`FAR` times its diagonal) a 2 x 2 Gauss rule on its bilinear map
 replaces the closed forms, as in :mod:`.rectangle`.
 
-:func:`quad_pair` is the numba kernel; :func:`triangle_integrals_numpy` and
-:func:`quad_integrals_numpy` are its plain numpy twins (closed form only),
-used by the tests.  Targets on a polygon's edge (where the field is
-singular) are not supported.
+:func:`quad_pair` is the numba kernel; :func:`polygon_integrals_numpy` is
+its plain numpy twin (closed form only, any flat polygon), used by the
+tests.  Targets on a polygon's edge (where the field is singular) are not
+supported.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import numpy as np
 
 from cfsgen.solvers.bem.rectangle import FAR
 
-__all__ = ["FAR", "polygon_integrals_numpy", "triangle_integrals_numpy", "quad_integrals_numpy", "quad_pair"]
+__all__ = ["FAR", "polygon_integrals_numpy", "quad_pair"]
 
 _G = 0.5 / np.sqrt(3.0)  # Gauss points at +-1/sqrt(3) of the half-width
 # |h| below this times sqrt(|d1 x d2|) (about the panel's size, m) is the
@@ -84,16 +84,6 @@ def polygon_integrals_numpy(x: np.ndarray, v: np.ndarray) -> tuple[float, np.nda
         omega += beta
     grad -= np.sign(h) * n * omega
     return I, grad
-
-
-def triangle_integrals_numpy(x: np.ndarray, v: np.ndarray) -> tuple[float, np.ndarray]:
-    """``I`` and ``grad I`` of the triangle ``v`` (3, 3)."""
-    return polygon_integrals_numpy(x, v)
-
-
-def quad_integrals_numpy(x: np.ndarray, q: np.ndarray) -> tuple[float, np.ndarray]:
-    """``I`` and ``grad I`` of the flat quadrilateral ``q`` (4, 3)."""
-    return polygon_integrals_numpy(x, q)
 
 
 # ---------------------------------------------------------------- numba kernel
