@@ -263,7 +263,7 @@ def bench_stress(
 def bench_accuracy(
     scene: str = typer.Option("arm", help="arm or actuator"),
     mech_levels: str = typer.Option("0,1,2,3", help="Mechanics levels; the last is the reference."),
-    es_levels: str = typer.Option("fast,draft,coarse,medium,fine", help="Electrostatics levels; the last is the reference."),
+    es_levels: str = typer.Option("lean,fast,draft,coarse,medium,fine", help="Electrostatics levels; the last is the reference."),
     json_out: Path = typer.Option(Path("bench-accuracy.json"), "--json"),
     png: Path = typer.Option(Path("bench-accuracy.png"), "--png"),
     family: Optional[str] = typer.Option(None, "--family", help="The paper example to run (default: bending; inflation for the actuator)."),

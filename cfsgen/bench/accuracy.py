@@ -58,7 +58,7 @@ def _quantity(scene: Scene, rec) -> np.ndarray:
     return np.array([rec.chamber_volume]) if scene.geometry.chamber is not None else rec.tip_displacement
 
 
-def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("fast", "draft", "coarse", "medium", "fine"), frames=None,
+def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("lean", "fast", "draft", "coarse", "medium", "fine"), frames=None,
         family: str | None = None) -> dict:
     """Measure every level on the paper's example of ``family``; the electrostatics sweep uses the finest
     mechanics level's deformation."""

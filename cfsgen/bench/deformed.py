@@ -118,6 +118,9 @@ def format_table(res: dict) -> str:
     for r in res["fem"]:
         out.append(f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.0f} | {100 * r['err_of_largest']:.2f} % | {r['readouts_within_2pc']}/{n} | "
                    f"{100 * r['err_per_readout_median']:.2f} % | {100 * r['err_per_readout_max']:.1f} % | {100 * r['err_anchored']:.3f} % |")
+    within = [r["level"] for r in res["fem"] if r["err_anchored"] <= 0.01]
+    out += ["", "FEM levels whose anchored readouts are within 1 % of the open-space values of the deformed body "
+            f"(issue 6's target; add the rest anchor's 0.2 %): {', '.join(within) if within else 'none'}"]
     return "\n".join(out)
 
 

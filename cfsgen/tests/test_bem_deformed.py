@@ -146,3 +146,21 @@ def test_deformed_panels_are_flat_and_keep_their_normals_outwards():
     assert np.abs(h).max() < 1e-14
     # still outward: the normals of the deformed +y face point (mostly) along the bent +y direction
     assert np.all(np.einsum("nk,nk->n", n, p.normals) > 0.5)
+
+
+@pytest.mark.parametrize(
+    "args, text",
+    [
+        (["--fem-levels", "lean,ultra"], "unknown electrostatics level 'ultra'"),
+        (["--panels", "0.02:oops:2"], "expected H:SMALLEST:GROWTH"),
+        (["--panels", "0.02:0.05:2"], "invalid panel settings"),
+        (["--frames", "0,10"], "frames start at 1"),
+    ],
+)
+def test_deformed_bench_rejects_bad_input_before_any_work(args, text, capsys):
+    from cfsgen.bench import deformed
+
+    with pytest.raises(SystemExit) as err:
+        deformed.main(args)
+    assert err.value.code == 2
+    assert text in capsys.readouterr().err
