@@ -96,7 +96,7 @@ def sim(
     family: str = typer.Argument(..., help="Episode family: bending, twist_bend, twist_elongate (arm); inflation (actuator)."),
     set_: list[str] = typer.Option([], "--set", help="Load parameter override key=value, e.g. --set vx=-1.2 --set axis=0,0,-1."),
     level: Optional[int] = typer.Option(None, "--level", help="Mechanics discretisation level (0 = coarsest)."),
-    es_level: Optional[str] = typer.Option(None, "--es-level", help="Electrostatics level: fast (the default), draft, coarse, medium, fine, finest."),
+    es_level: Optional[str] = typer.Option(None, "--es-level", help="Electrostatics level: lean (the default), fast, draft, coarse, medium, fine, finest."),
     frames: Optional[int] = typer.Option(None, "--frames", help="Number of frames (default: the family's)."),
     out: Optional[Path] = typer.Option(None, "--out", help="NetCDF file to write (default: SCENE-FAMILY.nc)."),
     config: Optional[Path] = typer.Option(None, "--config", help="Scene config TOML (see README)."),
