@@ -36,7 +36,9 @@ from cfsgen.solvers.mechanics import FrameResult, Mechanics
 __all__ = ["CASES", "StressCase", "run_case", "run", "format_table"]
 
 
-def _at(scene: Scene, level: int = 0, **disc) -> Scene:
+def _at(scene: Scene, level: int | None = None, **disc) -> Scene:
+    """``scene`` at mechanics ``level`` (None: the scene's default level)."""
+    level = scene.discretisation.level if level is None else level
     return scene.model_copy(update={"discretisation": Discretisation(level=level, **disc)})
 
 
@@ -70,10 +72,10 @@ CASES: list[StressCase] = [
                lambda: _at(arm()), TwistElongate(theta_deg=4.5, axis=(0.05, -0.05, -1.0), d=3e-3), 4),
     StressCase("nu_049", "bending with nu = 0.49 on the default mesh (locking: tip vs the 4 x 4 x 40 mesh)",
                lambda: _material(_at(arm()), nu=0.49), Bending(), 1,
-               reference=lambda: (_material(_at(arm(), 3), nu=0.49), Bending())),
-    StressCase("nu_049_level2", "bending with nu = 0.49 on 3 x 3 x 30 cells (locking: tip vs 4 x 4 x 40)",
-               lambda: _material(_at(arm(), 2), nu=0.49), Bending(), 1,
-               reference=lambda: (_material(_at(arm(), 3), nu=0.49), Bending())),
+               reference=lambda: (_material(_at(arm(), 4), nu=0.49), Bending())),
+    StressCase("nu_049_3x30", "bending with nu = 0.49 on 3 x 3 x 30 cells (locking: tip vs 4 x 4 x 40)",
+               lambda: _material(_at(arm(), 3), nu=0.49), Bending(), 1,
+               reference=lambda: (_material(_at(arm(), 4), nu=0.49), Bending())),
     StressCase("E_1kPa", "E = 1 kPa with the loads scaled by the same factor (displacement must not change)",
                lambda: _material(_at(arm()), E=1e3), _bending_scaled(1e3), 3,
                reference=lambda: (_at(arm()), Bending())),
@@ -83,7 +85,7 @@ CASES: list[StressCase] = [
     StressCase("mesh_very_coarse", "bending on 1 x 1 x 4 quadratic cells",
                lambda: _at(arm(), 0, cells_xy=1, cells_z=4), Bending(), 3),
     StressCase("mesh_very_fine", "bending on 4 x 4 x 40 quadratic cells",
-               lambda: _at(arm(), 3), Bending(), 2),
+               lambda: _at(arm(), 4), Bending(), 2),
     StressCase("balloon", "inflation at 10x the inflow (7 m/s), far past the chamber's linear range",
                lambda: _at(actuator()), Inflation(inflow_speed=7.0), 2),
     StressCase("absurd_load", "bending at 1e6 N/frame: must fail cleanly, not return a number",
@@ -146,8 +148,8 @@ def _gas_law(rec: FrameResult, mech: Mechanics) -> float:
 # the residual, so it holds to round-off of p V (1e-12).
 EQUILIBRIUM_TOL = 1e-6
 GAS_LAW_TOL = 1e-9
-# nu = 0.49 tip displacement against the 4 x 4 x 40 mesh (level 3): an accuracy
-# target, reported; measured 5.1 % at level 0, 0.46 % at level 2 (BENCHMARKS.md)
+# nu = 0.49 tip displacement against the 4 x 4 x 40 mesh (level 4): an accuracy
+# target, reported; measured 5.1 % at 1 x 1 x 10, 0.46 % at 3 x 3 x 30 (BENCHMARKS.md)
 LOCKING_TOL = 0.02
 SCALING_TOL = 1e-6
 

@@ -20,6 +20,6 @@ def test_stress_case_passes_checks_or_fails_cleanly(case):
         assert r.min_J > 0
     else:
         assert r.reason, r
-    if case.name == "nu_049_level2":
+    if case.name == "nu_049_3x30":
         # locking at nu = 0.49 is resolved by the 3 x 3 x 30 mesh (measured 0.46 %, BENCHMARKS.md)
         assert r.accuracy_pass, r
