@@ -1,6 +1,7 @@
 """Deformed frames: the finite element readouts against the boundary element method on the deformed body.
 
     cfs-bench deformed [--frames 10,20,40] [--vy -4] [--fem-levels lean,fast,draft] [--panels H:DELTA:GROWTH ...]
+    cfs-bench deformed --family twist_bend [...]
 
 An independent check of what episodes report on *deformed* frames.  The arm
 is bent in its y-z plane (tip force (0, vy t, 0) N, mechanics at the
@@ -16,6 +17,10 @@ own rest state, as episodes record them) against the finest panel set: per
 readout, the largest error over the frames relative to the readout's
 largest |c|, and the error of the anchored absolute readouts
 C_rest,open (1 + c) (what episodes report).
+
+``--family twist_bend`` runs the paper's twist_bend example instead (89 deg
+of twist, then a tip force): no mirror symmetry survives, so the dense
+solve is the full one (n^2 memory: keep the panel sets coarse).
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import time
 
 import numpy as np
 
-from cfsgen.config import Bending
+from cfsgen.config import Bending, TwistBend
 from cfsgen.io import write_json
 from cfsgen.scenes import arm
 from cfsgen.solvers.bem.deformed import capacitances_bem
@@ -37,10 +42,10 @@ from cfsgen.solvers.mechanics import Mechanics
 PANELS = ((0.04, 1e-3, 2.0), (0.02, 5e-4, 2.0), (0.01, 5e-4, 2.0))
 
 
-def _mechanics(frames: list[int], vy: float):
+def _mechanics(frames: list[int], vy: float, family: str = "bending"):
     sc = arm()
     mech = Mechanics(sc)
-    load = Bending(vx=0.0, vy=vy, frames=max(frames))
+    load = Bending(vx=0.0, vy=vy, frames=max(frames)) if family == "bending" else TwistBend(frames=max(frames))
     recs = list(mech.episode(load))
     bad = [r.frame for r in recs if not r.converged]
     if bad:
@@ -48,21 +53,23 @@ def _mechanics(frames: list[int], vy: float):
     return sc, mech, {t: recs[t] for t in frames}
 
 
-def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draft"), panels=PANELS) -> dict:
+def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draft"), panels=PANELS,
+        family: str = "bending") -> dict:
     from cfsgen.solvers.electrostatics import get_solver, rest_capacitances
 
     frames = list(frames)
-    sc, mech, recs = _mechanics(frames, vy)
+    sc, mech, recs = _mechanics(frames, vy, family)
+    axes = (0,) if family == "bending" else ()  # the y-z bend keeps x = 0; the twist keeps nothing
     tips = {t: (1e3 * recs[t].tip_displacement).tolist() for t in frames}
     bem_rows = []
     for h, delta, growth in panels:
         s = PanelSettings(h=h, smallest=delta, growth=growth)
         t0 = time.perf_counter()
-        rest = capacitances_bem(sc, s, None, axes=(0,))
+        rest = capacitances_bem(sc, s, None, axes=axes)
         cs, walls = [], []
         for t in frames:
             t1 = time.perf_counter()
-            r = capacitances_bem(sc, s, mech.displacement_function(recs[t].u), axes=(0,))
+            r = capacitances_bem(sc, s, mech.displacement_function(recs[t].u), axes=axes)
             walls.append(time.perf_counter() - t1)
             cs.append((r.C_pF / rest.C_pF - 1.0).tolist())
         row = {"h": h, "smallest": delta, "growth": growth, "panels": rest.panels, "C_rest_pF": rest.C_pF.tolist(),
@@ -95,7 +102,8 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
             # anchored absolute readouts C_open (1 + c): relative error against C_open (1 + c_BEM)
             "err_anchored": float(np.max(np.abs(c - ref_c) / (1.0 + ref_c))),
         })
-    return {"benchmark": "deformed", "scene": "arm", "load": {"family": "bending", "vx": 0.0, "vy": vy}, "frames": frames,
+    load = {"family": "bending", "vx": 0.0, "vy": vy} if family == "bending" else {"family": "twist_bend", **TwistBend().model_dump()}
+    return {"benchmark": "deformed", "scene": "arm", "load": load, "frames": frames,
             "tip_mm": tips, "mechanics_level": sc.discretisation.level, "bem": bem_rows, "fem": fem_rows,
             "pairs": [list(p) for p in sc.readout_pairs()],
             "largest_c_per_readout": scale.tolist()}
@@ -103,7 +111,9 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
 
 def format_table(res: dict) -> str:
     fr = res["frames"]
-    out = [f"arm bent in the y-z plane: tip force (0, {res['load']['vy']} t, 0) N, frames {fr}, mechanics level {res['mechanics_level']}",
+    what = (f"arm bent in the y-z plane: tip force (0, {res['load']['vy']} t, 0) N" if res["load"]["family"] == "bending"
+            else "arm, the paper's twist_bend example (no symmetry: full dense solves)")
+    out = [f"{what}, frames {fr}, mechanics level {res['mechanics_level']}",
            "tip displacement (mm): " + "; ".join(f"{t}: ({', '.join(f'{v:.0f}' for v in res['tip_mm'][t])})" for t in fr),
            "largest |c| over the frames: " + f"{min(res['largest_c_per_readout']):.2e} .. {max(res['largest_c_per_readout']):.2e}",
            "",
@@ -136,7 +146,9 @@ def _panels(spec: str) -> tuple[float, float, float]:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(prog="cfs-bench deformed", description=__doc__.split("\n")[0])
     ap.add_argument("--frames", default="10,20,40", help="frames of the bend to compare")
-    ap.add_argument("--vy", type=float, default=-4.0, help="tip force rate along y, N per frame")
+    ap.add_argument("--family", choices=("bending", "twist_bend"), default="bending",
+                    help="bending: a bend in the y-z plane (mirror-symmetric); twist_bend: the paper's example")
+    ap.add_argument("--vy", type=float, default=-4.0, help="bending: tip force rate along y, N per frame")
     ap.add_argument("--fem-levels", default="lean,fast,draft", help="finite element levels to compare")
     ap.add_argument("--panels", type=_panels, action="append", help="BEM panel set H:SMALLEST:GROWTH (m), coarse to fine; repeatable")
     ap.add_argument("--json", default="bench-deformed.json", help="where to write the results")
@@ -155,7 +167,7 @@ def main(argv=None) -> None:
             check_level_name(v)
         except ValueError as err:
             ap.error(f"--fem-levels: {err}")
-    res = run(frames, a.vy, levels, tuple(a.panels) if a.panels else PANELS)
+    res = run(frames, a.vy, levels, tuple(a.panels) if a.panels else PANELS, a.family)
     print(format_table(res))
     write_json(res, a.json)
     print(f"wrote {a.json}")
