@@ -147,7 +147,7 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("lean", "f
     # the reference itself meets every target by construction: say whether a
     # level below it does, and which is the fastest meeting the others
     below_ref = es_rows[:-1]
-    es_tip_raw = next((r["level"] for r in below_ref if r["err_raw"] <= TARGETS["raw"]), None)
+    es_raw = next((r["level"] for r in below_ref if r["err_raw"] <= TARGETS["raw"]), None)
     es_calibrated = [r["level"] for r in below_ref if r["err_calibrated"] <= TARGETS["calibrated"]]
     return {
         "benchmark": "accuracy",
@@ -159,7 +159,7 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("lean", "f
         "mechanics": mech_rows,
         "electrostatics": es_rows,
         "chosen": {"mechanics_level": default_mech, "electrostatics_level": default_es,
-                   "electrostatics_level_raw_target": es_tip_raw,
+                   "electrostatics_level_raw_target": es_raw,
                    "electrostatics_levels_below_reference_within_calibrated_target": es_calibrated},
         "scene_default": {"mechanics_level": base.discretisation.level,
                           "electrostatics_level": base.discretisation.electrostatics_level},

@@ -42,10 +42,16 @@ from cfsgen.solvers.mechanics import Mechanics
 PANELS = ((0.04, 1e-3, 2.0), (0.02, 5e-4, 2.0), (0.01, 5e-4, 2.0))
 
 
-def _mechanics(frames: list[int], vy: float, family: str = "bending"):
+def _example(family: str, vy: float, n_frames: int):
+    """(load, mirror axes the deformation keeps, description) of the compared example."""
+    if family == "bending":  # the y-z bend keeps the plane x = 0
+        return Bending(vx=0.0, vy=vy, frames=n_frames), (0,), f"arm bent in the y-z plane: tip force (0, {vy} t, 0) N"
+    return TwistBend(frames=n_frames), (), "arm, the paper's twist_bend example (no symmetry: full dense solves)"
+
+
+def _mechanics(frames: list[int], load):
     sc = arm()
     mech = Mechanics(sc)
-    load = Bending(vx=0.0, vy=vy, frames=max(frames)) if family == "bending" else TwistBend(frames=max(frames))
     recs = list(mech.episode(load))
     bad = [r.frame for r in recs if not r.converged]
     if bad:
@@ -58,8 +64,8 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
     from cfsgen.solvers.electrostatics import get_solver, rest_capacitances
 
     frames = list(frames)
-    sc, mech, recs = _mechanics(frames, vy, family)
-    axes = (0,) if family == "bending" else ()  # the y-z bend keeps x = 0; the twist keeps nothing
+    load, axes, what = _example(family, vy, max(frames))
+    sc, mech, recs = _mechanics(frames, load)
     tips = {t: (1e3 * recs[t].tip_displacement).tolist() for t in frames}
     bem_rows = []
     for h, delta, growth in panels:
@@ -102,8 +108,7 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
             # anchored absolute readouts C_open (1 + c): relative error against C_open (1 + c_BEM)
             "err_anchored": float(np.max(np.abs(c - ref_c) / (1.0 + ref_c))),
         })
-    load = {"family": "bending", "vx": 0.0, "vy": vy} if family == "bending" else {"family": "twist_bend", **TwistBend().model_dump()}
-    return {"benchmark": "deformed", "scene": "arm", "load": load, "frames": frames,
+    return {"benchmark": "deformed", "scene": "arm", "load": load.model_dump(), "description": what, "frames": frames,
             "tip_mm": tips, "mechanics_level": sc.discretisation.level, "bem": bem_rows, "fem": fem_rows,
             "pairs": [list(p) for p in sc.readout_pairs()],
             "largest_c_per_readout": scale.tolist()}
@@ -111,9 +116,7 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
 
 def format_table(res: dict) -> str:
     fr = res["frames"]
-    what = (f"arm bent in the y-z plane: tip force (0, {res['load']['vy']} t, 0) N" if res["load"]["family"] == "bending"
-            else "arm, the paper's twist_bend example (no symmetry: full dense solves)")
-    out = [f"{what}, frames {fr}, mechanics level {res['mechanics_level']}",
+    out = [f"{res['description']}, frames {fr}, mechanics level {res['mechanics_level']}",
            "tip displacement (mm): " + "; ".join(f"{t}: ({', '.join(f'{v:.0f}' for v in res['tip_mm'][t])})" for t in fr),
            "largest |c| over the frames: " + f"{min(res['largest_c_per_readout']):.2e} .. {max(res['largest_c_per_readout']):.2e}",
            "",

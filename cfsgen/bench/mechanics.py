@@ -15,7 +15,6 @@ import time
 import numpy as np
 
 from cfsgen.config import FAMILIES, Discretisation
-
 from cfsgen.scenes import arm
 from cfsgen.solvers.mechanics import Mechanics
 

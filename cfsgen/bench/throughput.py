@@ -231,3 +231,7 @@ def main(argv: list[str] | None = None) -> dict:
     write_json(record, args.out, indent=1)
     print(f"written to {args.out}")
     return record
+
+
+if __name__ == "__main__":
+    main()

@@ -61,7 +61,7 @@ class PardisoFactorizer:
         self._current = token
 
         def solve(b: np.ndarray) -> np.ndarray:
-            if self._current is not token or self._pardiso is not pardiso:
+            if self._current is not token:  # a later tangent (of any pattern) was factorised since
                 pardiso.factorize(data)
                 self._current = token
             return pardiso.solve(np.asarray(b, dtype=float))

@@ -69,8 +69,7 @@ class QuadPanels:
 
     @property
     def normals(self) -> np.ndarray:
-        n = np.cross(self.quads[:, 2] - self.quads[:, 0], self.quads[:, 3] - self.quads[:, 1])
-        return n / np.linalg.norm(n, axis=1, keepdims=True)
+        return _diagonal_normals(self.quads)
 
     @property
     def areas(self) -> np.ndarray:
@@ -95,11 +94,16 @@ def rest_corners(p: Panels) -> np.ndarray:
     return out
 
 
-def _flatten(q: np.ndarray) -> np.ndarray:
-    """Project each quadrilateral's corners onto its mean plane (normal: cross product of the diagonals)."""
-    c = q.mean(axis=1, keepdims=True)
+def _diagonal_normals(q: np.ndarray) -> np.ndarray:
+    """(n, 3) unit normals of quadrilaterals ``q`` (n, 4, 3): the cross product of their diagonals."""
     n = np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 1])
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def _flatten(q: np.ndarray) -> np.ndarray:
+    """Project each quadrilateral's corners onto its mean plane (normal: :func:`_diagonal_normals`)."""
+    c = q.mean(axis=1, keepdims=True)
+    n = _diagonal_normals(q)
     return q - np.einsum("nc,nk->nck", np.einsum("nck,nk->nc", q - c, n), n)
 
 

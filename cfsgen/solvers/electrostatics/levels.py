@@ -54,7 +54,6 @@ _RENAMED = {"default": "'default' is no longer a level name: the default is now 
 # "fine" (cfs-bench accuracy): anchored raw readouts within 0.13 %, calibrated
 # readouts within 1.5 % of the largest readout range (1.65 % of its own range
 # for the median readout), the FEM's own raw readouts 10 % high.
-_LEAN = {"fast", "lean"}
 # "lean": "fast" with the far shells coarsened (every other surface line
 # dropped beyond 5 h and again beyond 15 h from the body; hanging nodes, see
 # grid.py): arm 19.6k instead of 34.4k unknowns, a factor with 6.0M instead of
@@ -72,11 +71,9 @@ LEAN_EXTRA_FALLBACK = (0.7, 0.2)  # (curvature_margin, twist_margin)
 LEAN_COARSEN = (5.0, 15.0)  # coarsening offsets of "lean", in units of the level's h
 
 
-def _lean_overrides(h: float, name: str) -> dict:
-    out = {"edge_refine": (0.3 * h,), "corner_refine": (0.15 * h,), "first_air": 0.2 * h}
-    if name == "lean":
-        out["coarsen"] = tuple(f * h for f in LEAN_COARSEN)
-    return out
+def _fast_overrides(h: float) -> dict:
+    """Grid settings of "fast" (and so of "lean") that differ from the preset family's."""
+    return {"edge_refine": (0.3 * h,), "corner_refine": (0.15 * h,), "first_air": 0.2 * h}
 
 
 @dataclass(frozen=True)
@@ -178,8 +175,8 @@ def resolve_level(scene: Scene, level: str | int | EsLevel | None = None) -> EsL
     if level not in table:
         raise ValueError(f"unknown level {level!r}; known: {list(table)}")
     h = table[level]
-    extra = _lean_overrides(h, level) if level in _LEAN else {}
-    out = level_for_h(h, name=level, chamber=chamber, **extra)
-    if level == "lean":
-        out = replace(out, air=replace(out.air, fallbacks=out.air.fallbacks + (LEAN_EXTRA_FALLBACK,)))
-    return out
+    if level == "lean":  # "fast" with the far shells coarsened and one more map margin pair
+        fast = level_for_h(h, name="lean", chamber=chamber, **_fast_overrides(h))
+        return replace(with_coarsened_shells(fast), air=replace(fast.air, fallbacks=fast.air.fallbacks + (LEAN_EXTRA_FALLBACK,)))
+    extra = _fast_overrides(h) if level == "fast" else {}
+    return level_for_h(h, name=level, chamber=chamber, **extra)
