@@ -59,9 +59,24 @@ def _mechanics(frames: list[int], load):
     return sc, mech, {t: recs[t] for t in frames}
 
 
+def _fem_levels(sc, names, other_shells: bool) -> list:
+    """The compared FEM levels: each name's preset, followed by it with the other air shells if asked."""
+    from cfsgen.solvers.electrostatics.levels import has_refined_air_shells, resolve_level, with_air_shells
+
+    out = []
+    for name in names:
+        lev = resolve_level(sc, name)
+        out.append(lev)
+        if other_shells:
+            out.append(with_air_shells(lev, refined=not has_refined_air_shells(lev)))
+    return out
+
+
 def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draft"), panels=PANELS,
-        family: str = "bending") -> dict:
-    from cfsgen.solvers.electrostatics import get_solver, rest_capacitances
+        family: str = "bending", other_shells: bool = False) -> dict:
+    """Compare ``fem_levels`` (names; with ``other_shells`` each also with the other air-shell
+    sequence) with the boundary element solution of the deformed body."""
+    from cfsgen.solvers.electrostatics import CapacitanceSolver
 
     frames = list(frames)
     load, axes, what = _example(family, vy, max(frames))
@@ -90,9 +105,10 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
         row["change_vs_finest_of_largest"] = float(d.max() / scale.max())
         row["change_vs_finest_per_readout_median"] = float(np.median(d.max(axis=0) / scale))
     fem_rows = []
-    for name in fem_levels:
-        solver = get_solver(sc, name)
-        C0 = rest_capacitances(sc, name)
+    for lev in _fem_levels(sc, fem_levels, other_shells):
+        # not the process-wide cache: a dozen levels up to `fine` (about 5 GB each) would not fit
+        solver = CapacitanceSolver(sc, lev)
+        C0 = solver.rest_C()
         cs, times = [], []
         for t in frames:
             res = solver.solve(mech.displacement_function(recs[t].u))
@@ -101,7 +117,8 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
         c = np.array(cs)
         per = np.abs(c - ref_c).max(axis=0) / scale
         fem_rows.append({
-            "level": name, "dofs": int(res.dofs), "ms_per_frame": 1e3 * float(np.median(times)), "c": cs,
+            "level": lev.name, "dofs": int(res.dofs), "ms_per_frame": 1e3 * float(np.median(times)), "c": cs,
+            "air_shells": {"growth": lev.grid.growth, "max_air": lev.grid.max_air, "coarsen": list(lev.grid.coarsen)},
             "err_of_largest": float(np.abs(c - ref_c).max() / scale.max()),
             "err_per_readout_median": float(np.median(per)), "err_per_readout_max": float(per.max()),
             "readouts_within_2pc": int(np.sum(per <= 0.02)),
@@ -154,6 +171,9 @@ def main(argv=None) -> None:
     ap.add_argument("--vy", type=float, default=-4.0, help="bending: tip force rate along y, N per frame")
     ap.add_argument("--fem-levels", default="lean,fast,draft", help="finite element levels to compare")
     ap.add_argument("--panels", type=_panels, action="append", help="BEM panel set H:SMALLEST:GROWTH (m), coarse to fine; repeatable")
+    ap.add_argument("--other-shells", action="store_true",
+                    help="also run each FEM level with the other air-shell sequence (refined <-> legacy), "
+                         "to measure what the level's choice of shells costs")
     ap.add_argument("--json", default="bench-deformed.json", help="where to write the results")
     a = ap.parse_args(argv)
     try:
@@ -170,7 +190,7 @@ def main(argv=None) -> None:
             check_level_name(v)
         except ValueError as err:
             ap.error(f"--fem-levels: {err}")
-    res = run(frames, a.vy, levels, tuple(a.panels) if a.panels else PANELS, a.family)
+    res = run(frames, a.vy, levels, tuple(a.panels) if a.panels else PANELS, a.family, a.other_shells)
     print(format_table(res))
     write_json(res, a.json)
     print(f"wrote {a.json}")

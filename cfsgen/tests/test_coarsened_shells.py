@@ -154,3 +154,30 @@ def test_lean_level_coarsens_the_fast_level():
     # the same map, with one more fallback margin pair tried last
     assert lean.air.fallbacks[:-1] == fast.air.fallbacks and replace(lean.air, fallbacks=fast.air.fallbacks) == fast.air
     assert lean.air.fallbacks[-1] == LEAN_EXTRA_FALLBACK
+
+
+def test_air_shells_of_the_presets_and_their_swap():
+    """The arm's draft .. finest grow their shells by 1.3 up to 0.15 m (coarsened beyond
+    0.3 and 0.9 m); fast and lean, and every chamber level, keep the 1.6 / 1 m shells
+    (so their shards' keys are unchanged).  Swapping keeps a level's own coarsening."""
+    from cfsgen.scenes import actuator
+    from cfsgen.solvers.electrostatics.levels import (
+        ARM_AIR_SHELLS, LEGACY_AIR_SHELLS, has_refined_air_shells, with_air_shells)
+
+    sc = arm()
+    for name in ("draft", "coarse", "medium", "fine", "finest"):
+        g = resolve_level(sc, name).grid
+        assert (g.growth, g.max_air, g.coarsen) == (1.3, 0.15, (0.3, 0.9)), name
+    for name in ("fast", "lean"):
+        assert not has_refined_air_shells(resolve_level(sc, name)), name
+        assert resolve_level(sc, name).grid.growth == LEGACY_AIR_SHELLS["growth"]
+    for name in ("lean", "fast", "coarse", "fine"):
+        assert not has_refined_air_shells(resolve_level(actuator(), name)), name
+    fast = with_air_shells(resolve_level(sc, "fast"), refined=True)
+    assert fast.name == "fast/refined-shells" and fast.grid.coarsen == ARM_AIR_SHELLS["coarsen"]
+    lean = with_air_shells(resolve_level(sc, "lean"), refined=True)
+    assert has_refined_air_shells(lean) and lean.grid.coarsen == resolve_level(sc, "lean").grid.coarsen
+    coarse = with_air_shells(resolve_level(sc, "coarse"), refined=False)
+    assert (coarse.grid.growth, coarse.grid.max_air, coarse.grid.coarsen) == (1.6, 1.0, ())
+    # everything else of the level is untouched
+    assert replace(coarse.grid, **ARM_AIR_SHELLS) == resolve_level(sc, "coarse").grid

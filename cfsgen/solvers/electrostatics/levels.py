@@ -18,12 +18,24 @@ there, like r^-1/2) and at ``0.08 h`` and ``0.24 h`` inside the side faces
 (the box edges carry the dielectric-wedge singularity: grading them was
 measured the largest single gain, -4 % at h = 12.5 mm), first air shell
 ``0.16 h`` thick (a thin first shell resolves the same singularities on the
-air side: -1.4 % at 12.5 mm against ``h / 2``), shells growing by 1.6 to 3 m (an absorbing condition there
-costs 0.01 % against 6 m; measured).
+air side: -1.4 % at 12.5 mm against ``h / 2``), shells out to 3 m (an
+absorbing condition there costs 0.01 % against 6 m; measured).
 Meshing the near air as part of the tensor block (``GridSettings.margin_*``)
 was measured not to help (h = 12.5 mm: -0.4 % for twice the dofs), so it
 is off.  Chamber scenes (the actuator) use the same rule with ``h`` relative
 to their smaller size and a wall cell size ``h_wall``.
+
+The air shells' thickness does not scale with ``h``, so refining ``h``
+cannot show their error: only an independent solution can.  Against the
+boundary element solution of the deformed body (``cfs-bench deformed``),
+shells growing by 1.6 up to 1 m thick left the opposite pairs of layers 3
+and 4 (the far-moving part of the bent arm) up to a third of their range
+off at every ``h``.  The arm's ``draft`` .. ``finest`` therefore use
+:data:`ARM_AIR_SHELLS` (growing by 1.3 up to 0.15 m, coarsened beyond 0.3 m
+and 0.9 m), which removes most of it for 6 % more unknowns (BENCHMARKS,
+"Air shells").  ``fast`` and ``lean`` keep the 1.6 / 1 m shells: at their
+cell size the refined shells trade one readout's error for another's
+against that solution and would cost their time budget.
 """
 
 from __future__ import annotations
@@ -34,7 +46,8 @@ from cfsgen.config import Scene
 from cfsgen.solvers.electrostatics.airmap import AirMapSettings
 from cfsgen.solvers.electrostatics.grid import GridSettings
 
-__all__ = ["EsLevel", "resolve_level", "check_level_name", "with_coarsened_shells", "without_coarsening", "LEVEL_NAMES", "level_for_h", "graded_level", "geometric_offsets"]
+__all__ = ["EsLevel", "resolve_level", "check_level_name", "with_coarsened_shells", "without_coarsening", "LEVEL_NAMES", "level_for_h", "graded_level", "geometric_offsets", "ARM_AIR_SHELLS",
+           "LEGACY_AIR_SHELLS", "with_air_shells", "has_refined_air_shells"]
 
 # h (m) of the arm's levels, coarse to fine.  The default level (the
 # ``Discretisation.electrostatics_level`` default, our choice) is "lean": see
@@ -69,6 +82,14 @@ _RENAMED = {"default": "'default' is no longer a level name: the default is now 
 # margins (31 frames of 2 episodes remain, and are solved uncoarsened).
 LEAN_EXTRA_FALLBACK = (0.7, 0.2)  # (curvature_margin, twist_margin)
 LEAN_COARSEN = (5.0, 15.0)  # coarsening offsets of "lean", in units of the level's h
+# Air shells of the arm's preset levels "draft" .. "finest" (our choice):
+# thickness growing by 1.3 from the first shell up to 0.15 m, every other
+# surface line dropped beyond 0.3 m and again beyond 0.9 m.  Measured on the
+# y-z bend of cfs-bench deformed at h = 12.5 mm against the boundary element
+# solution (frames 10, 20, 40): readouts within 2 % of their range 17 of 24
+# instead of 10, the worst 19 % instead of 32 %, 137k instead of 130k
+# unknowns; coarsening from 0.1 m instead moved layer 4's readouts.
+ARM_AIR_SHELLS = {"growth": 1.3, "max_air": 0.15, "coarsen": (0.3, 0.9)}
 
 
 def _fast_overrides(h: float) -> dict:
@@ -146,6 +167,32 @@ def with_coarsened_shells(level: EsLevel) -> EsLevel:
     return replace(level, grid=replace(level.grid, coarsen=tuple(f * level.grid.h_xy for f in LEAN_COARSEN)))
 
 
+# The shells the arm's levels had until 2026-12-15 ("fast" and "lean" keep them)
+LEGACY_AIR_SHELLS = {"growth": 1.6, "max_air": 1.0, "coarsen": ()}
+
+
+def with_air_shells(level: EsLevel, refined: bool) -> EsLevel:
+    """``level`` with the refined (:data:`ARM_AIR_SHELLS`) or the legacy (growth 1.6 up to 1 m) air shells.
+
+    A level coarsened by its own rule (``lean``) keeps that coarsening; the
+    others take the coarsening of the chosen shells.  Named
+    ``<name>/refined-shells`` or ``<name>/legacy-shells``; for measuring what
+    the choice costs (``cfs-bench deformed --other-shells``).
+    """
+    g = level.grid
+    own = bool(g.coarsen) and tuple(g.coarsen) != ARM_AIR_SHELLS["coarsen"]
+    shells = dict(ARM_AIR_SHELLS if refined else LEGACY_AIR_SHELLS)
+    if own:
+        shells["coarsen"] = g.coarsen
+    tag = "refined" if refined else "legacy"
+    return replace(level, name=f"{level.name}/{tag}-shells", grid=replace(g, **shells))
+
+
+def has_refined_air_shells(level: EsLevel) -> bool:
+    """Whether ``level`` grows its air shells as :data:`ARM_AIR_SHELLS` do."""
+    return (level.grid.growth, level.grid.max_air) == (ARM_AIR_SHELLS["growth"], ARM_AIR_SHELLS["max_air"])
+
+
 def without_coarsening(level: EsLevel) -> EsLevel:
     """``level`` with every shell carrying the full surface grid (named ``<name>/uncoarsened``)."""
     return replace(level, name=f"{level.name}/uncoarsened", grid=replace(level.grid, coarsen=()))
@@ -178,5 +225,8 @@ def resolve_level(scene: Scene, level: str | int | EsLevel | None = None) -> EsL
     if level == "lean":  # "fast" with the far shells coarsened and one more map margin pair
         fast = level_for_h(h, name="lean", chamber=chamber, **_fast_overrides(h))
         return replace(with_coarsened_shells(fast), air=replace(fast.air, fallbacks=fast.air.fallbacks + (LEAN_EXTRA_FALLBACK,)))
-    extra = _fast_overrides(h) if level == "fast" else {}
+    if level == "fast":
+        extra = _fast_overrides(h)
+    else:  # the chamber family keeps the 1.6 / 1 m shells (not measured against a deformed BEM)
+        extra = {} if chamber else dict(ARM_AIR_SHELLS)
     return level_for_h(h, name=level, chamber=chamber, **extra)
