@@ -207,8 +207,10 @@ class Discretisation(_Frozen):
     paper's bending example), and the one that runs the paper's datasets
     within the 45-minute target on this 2-core machine (``fast``: 90 min).
     No level below the reference meets the third target, 2 % of *each*
-    readout's range for calibrated readouts (``lean`` 32 %, ``fast`` 76 %,
-    ``medium`` 7.7 %, set by the opposite pairs whose range is 5e-4), so
+    readout's range for calibrated readouts (worst readout: ``lean`` 47 %,
+    ``fast`` 34 %, ``medium`` 3.3 %, set by opposite pairs whose ranges are
+    7e-5 to 2e-3; against the boundary element solution of the bent body
+    ``fine`` itself misses it on 6 of 24 readouts), so
     that target does not single out a level; ``lean``'s calibrated readouts
     are within 1.9 % of the largest range (``fast``: 1.5 %), see
     BENCHMARKS.md, "Run time against error".
