@@ -21,6 +21,9 @@ C_rest,open (1 + c) (what episodes report).
 ``--family twist_bend`` runs the paper's twist_bend example instead (89 deg
 of twist, then a tip force): no mirror symmetry survives, so the dense
 solve is the full one (n^2 memory: keep the panel sets coarse).
+``--family inflation`` runs the actuator's paper inflation (frames 5, 10,
+20 by default): it keeps the mirror planes x = 0 and y = 0, so the solve
+splits into four classes; the chamber walls are panels too.
 """
 
 from __future__ import annotations
@@ -30,9 +33,9 @@ import time
 
 import numpy as np
 
-from cfsgen.config import Bending, TwistBend
+from cfsgen.config import Bending, Inflation, TwistBend
 from cfsgen.io import write_json
-from cfsgen.scenes import arm
+from cfsgen.scenes import actuator, arm
 from cfsgen.solvers.bem.deformed import capacitances_bem
 from cfsgen.solvers.bem.panels import PanelSettings
 from cfsgen.solvers.mechanics import Mechanics
@@ -40,17 +43,22 @@ from cfsgen.solvers.mechanics import Mechanics
 # panel sets (h, smallest, growth), coarse to fine: our choice, measured by
 # this command (the rest state's default is h = 40 mm, smallest 0.06 mm)
 PANELS = ((0.04, 1e-3, 2.0), (0.02, 5e-4, 2.0), (0.01, 5e-4, 2.0))
+# the actuator's (5x smaller; its rest reference uses h = 2 mm)
+ACTUATOR_PANELS = ((0.004, 4e-4, 2.0), (0.002, 2e-4, 2.0))
+DEFAULT_FRAMES = {"bending": (10, 20, 40), "twist_bend": (10, 20, 40), "inflation": (5, 10, 20)}
 
 
 def _example(family: str, vy: float, n_frames: int):
     """(load, mirror axes the deformation keeps, description) of the compared example."""
     if family == "bending":  # the y-z bend keeps the plane x = 0
         return Bending(vx=0.0, vy=vy, frames=n_frames), (0,), f"arm bent in the y-z plane: tip force (0, {vy} t, 0) N"
+    if family == "inflation":  # the chamber, its electrodes and the inflation are symmetric in x and y
+        return Inflation(frames=n_frames), (0, 1), "actuator, the paper's inflation (mirror planes x = 0 and y = 0: four classes)"
     return TwistBend(frames=n_frames), (), "arm, the paper's twist_bend example (no symmetry: full dense solves)"
 
 
 def _mechanics(frames: list[int], load):
-    sc = arm()
+    sc = actuator() if load.family == "inflation" else arm()
     mech = Mechanics(sc)
     recs = list(mech.episode(load))
     bad = [r.frame for r in recs if not r.converged]
@@ -81,7 +89,11 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
     frames = list(frames)
     load, axes, what = _example(family, vy, max(frames))
     sc, mech, recs = _mechanics(frames, load)
-    tips = {t: (1e3 * recs[t].tip_displacement).tolist() for t in frames}
+    if load.family == "inflation":  # what the frame is: gauge pressure (Pa) and chamber volume (V / V0)
+        v0 = mech.rest_chamber_volume
+        state = {t: [recs[t].pressure, recs[t].chamber_volume / v0] for t in frames}
+    else:  # tip-centroid displacement, mm
+        state = {t: (1e3 * recs[t].tip_displacement).tolist() for t in frames}
     bem_rows = []
     for h, delta, growth in panels:
         s = PanelSettings(h=h, smallest=delta, growth=growth)
@@ -125,16 +137,24 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
             # anchored absolute readouts C_open (1 + c): relative error against C_open (1 + c_BEM)
             "err_anchored": float(np.max(np.abs(c - ref_c) / (1.0 + ref_c))),
         })
-    return {"benchmark": "deformed", "scene": "arm", "load": load.model_dump(), "description": what, "frames": frames,
-            "tip_mm": tips, "mechanics_level": sc.discretisation.level, "bem": bem_rows, "fem": fem_rows,
+    return {"benchmark": "deformed", "scene": sc.name, "load": load.model_dump(), "description": what, "frames": frames,
+            ("pressure_Pa_volume_ratio" if load.family == "inflation" else "tip_mm"): state, "mechanics_level": sc.discretisation.level, "bem": bem_rows, "fem": fem_rows,
             "pairs": [list(p) for p in sc.readout_pairs()],
             "largest_c_per_readout": scale.tolist()}
+
+
+def _state_line(res: dict) -> str:
+    fr = res["frames"]
+    if "tip_mm" in res:
+        return "tip displacement (mm): " + "; ".join(f"{t}: ({', '.join(f'{v:.0f}' for v in res['tip_mm'][t])})" for t in fr)
+    pv = res["pressure_Pa_volume_ratio"]
+    return "gauge pressure (Pa), chamber volume (V / V0): " + "; ".join(f"{t}: {pv[t][0]:.0f}, {pv[t][1]:.3f}" for t in fr)
 
 
 def format_table(res: dict) -> str:
     fr = res["frames"]
     out = [f"{res['description']}, frames {fr}, mechanics level {res['mechanics_level']}",
-           "tip displacement (mm): " + "; ".join(f"{t}: ({', '.join(f'{v:.0f}' for v in res['tip_mm'][t])})" for t in fr),
+           _state_line(res),
            "largest |c| over the frames: " + f"{min(res['largest_c_per_readout']):.2e} .. {max(res['largest_c_per_readout']):.2e}",
            "",
            "| BEM panels (h / smallest / growth) | panels | s per solve | change of c vs finest (of largest c) | (median readout) |",
@@ -165,9 +185,10 @@ def _panels(spec: str) -> tuple[float, float, float]:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(prog="cfs-bench deformed", description=__doc__.split("\n")[0])
-    ap.add_argument("--frames", default="10,20,40", help="frames of the bend to compare")
-    ap.add_argument("--family", choices=("bending", "twist_bend"), default="bending",
-                    help="bending: a bend in the y-z plane (mirror-symmetric); twist_bend: the paper's example")
+    ap.add_argument("--frames", default=None, help="frames to compare (default: 10,20,40; inflation: 5,10,20)")
+    ap.add_argument("--family", choices=("bending", "twist_bend", "inflation"), default="bending",
+                    help="bending: the arm bent in the y-z plane (mirror-symmetric); twist_bend: the arm's paper "
+                         "example; inflation: the actuator's paper example")
     ap.add_argument("--vy", type=float, default=-4.0, help="bending: tip force rate along y, N per frame")
     ap.add_argument("--fem-levels", default="lean,fast,draft", help="finite element levels to compare")
     ap.add_argument("--panels", type=_panels, action="append", help="BEM panel set H:SMALLEST:GROWTH (m), coarse to fine; repeatable")
@@ -177,11 +198,13 @@ def main(argv=None) -> None:
     ap.add_argument("--json", default="bench-deformed.json", help="where to write the results")
     a = ap.parse_args(argv)
     try:
-        frames = [int(v) for v in a.frames.split(",")]
+        frames = [int(v) for v in a.frames.split(",")] if a.frames else list(DEFAULT_FRAMES[a.family])
     except ValueError:
         ap.error(f"--frames {a.frames!r}: expected comma-separated integers")
     if any(f < 1 for f in frames):
         ap.error("--frames: frames start at 1")
+    if a.family == "inflation" and max(frames) > Inflation().frames:
+        ap.error(f"--frames: the inflation has {Inflation().frames} frames")
     from cfsgen.solvers.electrostatics.levels import check_level_name
 
     levels = [v for v in a.fem_levels.split(",") if v]
@@ -190,7 +213,8 @@ def main(argv=None) -> None:
             check_level_name(v)
         except ValueError as err:
             ap.error(f"--fem-levels: {err}")
-    res = run(frames, a.vy, levels, tuple(a.panels) if a.panels else PANELS, a.family, a.other_shells)
+    default_panels = ACTUATOR_PANELS if a.family == "inflation" else PANELS
+    res = run(frames, a.vy, levels, tuple(a.panels) if a.panels else default_panels, a.family, a.other_shells)
     print(format_table(res))
     write_json(res, a.json)
     print(f"wrote {a.json}")

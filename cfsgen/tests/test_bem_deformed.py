@@ -155,6 +155,7 @@ def test_deformed_panels_are_flat_and_keep_their_normals_outwards():
         (["--panels", "0.02:oops:2"], "expected H:SMALLEST:GROWTH"),
         (["--panels", "0.02:0.05:2"], "invalid panel settings"),
         (["--frames", "0,10"], "frames start at 1"),
+        (["--family", "inflation", "--frames", "5,25"], "the inflation has 20 frames"),
     ],
 )
 def test_deformed_bench_rejects_bad_input_before_any_work(args, text, capsys):
