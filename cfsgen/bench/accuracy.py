@@ -191,7 +191,9 @@ def format_table(res: dict) -> str:
             f"{100 * r['err_rest']:.2f} % | {r['maxrss_MB']:.0f} |"
         )
     c = res["chosen"]
-    out += ["", f"fastest within targets {res['targets']}: mechanics level {c['mechanics_level']}, electrostatics level {c['electrostatics_level']}"]
+    out += ["", f"fastest within targets {res['targets']} on this example: mechanics level {c['mechanics_level']}, "
+                f"electrostatics level {c['electrostatics_level']} (the mechanics default must hold on every example: "
+                "cfs-bench mechanics runs them all)"]
     if "electrostatics_level_raw_target" in c:
         below = c["electrostatics_levels_below_reference_within_calibrated_target"]
         out.append(f"fastest electrostatics level within the raw target: {c['electrostatics_level_raw_target']}; "

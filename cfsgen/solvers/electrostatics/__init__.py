@@ -22,10 +22,10 @@ frames of the paper's arm episodes (bending, twist_bend to 89 deg,
 twist_elongate) and the actuator's inflation at the levels fast to medium,
 with fallback margins for frames where it inverts; against the boundary
 element reference (:mod:`cfsgen.solvers.bem`, open space exactly, 0.2 %)
-the rest readouts converge at first order and read high (arm: +5.1 % at
-the default level, +2.4 % at "fine"), so no level is within 1 %, while
-calibrated readouts c = C / C_rest - 1 of the default level match the fine
-level's within 0.6 % of the largest readout range.  Episodes therefore
+the rest readouts converge at first order and read high (arm: +12.4 % at
+the default level ``lean``, +2.5 % at "fine"), so no level is within 1 %,
+while calibrated readouts c = C / C_rest - 1 of the default level match the
+fine level's within 1.9 % of the largest readout range.  Episodes therefore
 anchor absolute readouts to the boundary element rest value
 (:mod:`cfsgen.pipeline.coupling`).
 """

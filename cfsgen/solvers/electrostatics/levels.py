@@ -4,9 +4,9 @@ A level fixes the electrostatic mesh (body cell sizes, electrode-edge
 grading, air shells, outer distance), the outer condition and the air map.
 The presets are our choice and are measured by ``cfs-bench capacitance``
 (time per frame, truncation) and ``cfs-bench reference`` (error against the
-boundary element open-space value: +12.5 % fast, +6.9 % draft, +5.1 %
-coarse, +3.2 % medium, +2.4 % fine for the arm's adjacent pairs, which the
-episodes' anchoring removes) and ``cfs-bench accuracy``; every value can be
+boundary element open-space value: +12.4 % lean, +12.5 % fast, +7.0 %
+draft, +5.2 % coarse, +3.4 % medium, +2.5 % fine for the arm's adjacent
+pairs, with the air shells of 2026-12-15; the episodes' anchoring removes it) and ``cfs-bench accuracy``; every value can be
 overridden by passing an :class:`EsLevel`.  From coarse to fine: ``lean``
 (``fast`` with coarsened far shells; the default), ``fast``, ``draft``,
 ``coarse``, ``medium``, ``fine``, ``finest``.
