@@ -1,7 +1,9 @@
 """Deformed frames: the finite element readouts against the boundary element method on the deformed body.
 
     cfs-bench deformed [--frames 10,20,40] [--vy -4] [--fem-levels lean,fast,draft] [--panels H:DELTA:GROWTH ...]
+                       [--other-shells] [--json PATH]
     cfs-bench deformed --family twist_bend [...]
+    cfs-bench deformed --family inflation [...]   (the actuator)
 
 An independent check of what episodes report on *deformed* frames.  The arm
 is bent in its y-z plane (tip force (0, vy t, 0) N, mechanics at the
@@ -53,7 +55,8 @@ def _example(family: str, vy: float, n_frames: int):
     if family == "bending":  # the y-z bend keeps the plane x = 0
         return Bending(vx=0.0, vy=vy, frames=n_frames), (0,), f"arm bent in the y-z plane: tip force (0, {vy} t, 0) N"
     if family == "inflation":  # the chamber, its electrodes and the inflation are symmetric in x and y
-        return Inflation(frames=n_frames), (0, 1), "actuator, the paper's inflation (mirror planes x = 0 and y = 0: four classes)"
+        what = "actuator, the paper's inflation (mirror planes x = 0 and y = 0: four classes)"
+        return Inflation(frames=n_frames), (0, 1), what
     return TwistBend(frames=n_frames), (), "arm, the paper's twist_bend example (no symmetry: full dense solves)"
 
 
@@ -80,19 +83,29 @@ def _fem_levels(sc, names, other_shells: bool) -> list:
     return out
 
 
-def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draft"), panels=PANELS,
+def run(frames=None, vy: float = -4.0, fem_levels=("lean", "fast", "draft"), panels=None,
         family: str = "bending", other_shells: bool = False) -> dict:
     """Compare ``fem_levels`` (names; with ``other_shells`` each also with the other air-shell
-    sequence) with the boundary element solution of the deformed body."""
+    sequence) with the boundary element solution of the deformed body.
+
+    ``frames`` and ``panels`` default to the family's (:data:`DEFAULT_FRAMES`; the
+    actuator's :data:`ACTUATOR_PANELS`, else :data:`PANELS`); ``vy`` is used by
+    ``bending`` only.
+    """
+    import gc
+
     from cfsgen.solvers.electrostatics import CapacitanceSolver
 
-    frames = list(frames)
+    frames = list(frames or DEFAULT_FRAMES[family])
+    if panels is None:
+        panels = ACTUATOR_PANELS if family == "inflation" else PANELS
     load, axes, what = _example(family, vy, max(frames))
     sc, mech, recs = _mechanics(frames, load)
     if load.family == "inflation":  # what the frame is: gauge pressure (Pa) and chamber volume (V / V0)
-        v0 = mech.rest_chamber_volume
-        state = {t: [recs[t].pressure, recs[t].chamber_volume / v0] for t in frames}
-    else:  # tip-centroid displacement, mm
+        kind = "gauge pressure (Pa), chamber volume (V / V0)"
+        state = {t: [recs[t].pressure, recs[t].chamber_volume / mech.rest_chamber_volume] for t in frames}
+    else:
+        kind = "tip displacement (mm)"
         state = {t: (1e3 * recs[t].tip_displacement).tolist() for t in frames}
     bem_rows = []
     for h, delta, growth in panels:
@@ -121,15 +134,18 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
         # not the process-wide cache: a dozen levels up to `fine` (about 5 GB each) would not fit
         solver = CapacitanceSolver(sc, lev)
         C0 = solver.rest_C()
-        cs, times = [], []
+        cs, times, uncoarsened = [], [], []
         for t in frames:
             res = solver.solve(mech.displacement_function(recs[t].u))
             cs.append((res.C / C0 - 1.0).tolist())
             times.append(res.timings["total"])
+            if solver.last_grid is not solver.grid:  # its coarse far cells inverted: solved uncoarsened
+                uncoarsened.append(t)
         c = np.array(cs)
         per = np.abs(c - ref_c).max(axis=0) / scale
         fem_rows.append({
-            "level": lev.name, "dofs": int(res.dofs), "ms_per_frame": 1e3 * float(np.median(times)), "c": cs,
+            "level": lev.name, "dofs": solver.dofs, "frames_uncoarsened": uncoarsened,
+            "ms_per_frame": 1e3 * float(np.median(times)), "c": cs,
             "air_shells": {"growth": lev.grid.growth, "max_air": lev.grid.max_air, "coarsen": list(lev.grid.coarsen)},
             "err_of_largest": float(np.abs(c - ref_c).max() / scale.max()),
             "err_per_readout_median": float(np.median(per)), "err_per_readout_max": float(per.max()),
@@ -137,18 +153,24 @@ def run(frames=(10, 20, 40), vy: float = -4.0, fem_levels=("lean", "fast", "draf
             # anchored absolute readouts C_open (1 + c): relative error against C_open (1 + c_BEM)
             "err_anchored": float(np.max(np.abs(c - ref_c) / (1.0 + ref_c))),
         })
-    return {"benchmark": "deformed", "scene": sc.name, "load": load.model_dump(), "description": what, "frames": frames,
-            ("pressure_Pa_volume_ratio" if load.family == "inflation" else "tip_mm"): state, "mechanics_level": sc.discretisation.level, "bem": bem_rows, "fem": fem_rows,
+        del solver, res  # before the next level is built: one level's factors in memory at a time
+        gc.collect()
+    return {"benchmark": "deformed", "scene": sc.name, "load": load.model_dump(), "description": what,
+            "frames": frames, "state_kind": kind, "state": state, "mechanics_level": sc.discretisation.level,
+            "bem": bem_rows, "fem": fem_rows,
             "pairs": [list(p) for p in sc.readout_pairs()],
             "largest_c_per_readout": scale.tolist()}
 
 
 def _state_line(res: dict) -> str:
-    fr = res["frames"]
-    if "tip_mm" in res:
-        return "tip displacement (mm): " + "; ".join(f"{t}: ({', '.join(f'{v:.0f}' for v in res['tip_mm'][t])})" for t in fr)
-    pv = res["pressure_Pa_volume_ratio"]
-    return "gauge pressure (Pa), chamber volume (V / V0): " + "; ".join(f"{t}: {pv[t][0]:.0f}, {pv[t][1]:.3f}" for t in fr)
+    """What the compared frames are: ``state_kind: frame: values; ...``."""
+    st = res["state"]
+
+    def values(t):
+        v = st[t] if t in st else st[str(t)]  # int keys in memory, str keys read back from JSON
+        return ", ".join(f"{x:.3f}" if abs(x) < 10 else f"{x:.0f}" for x in v)
+
+    return f"{res['state_kind']}: " + "; ".join(f"{t}: ({values(t)})" for t in res["frames"])
 
 
 def format_table(res: dict) -> str:
@@ -166,7 +188,9 @@ def format_table(res: dict) -> str:
             "|---|---|---|---|---|---|---|---|"]
     n = len(res["largest_c_per_readout"])
     for r in res["fem"]:
-        out.append(f"| {r['level']} | {r['dofs']} | {r['ms_per_frame']:.0f} | {100 * r['err_of_largest']:.2f} % | {r['readouts_within_2pc']}/{n} | "
+        fell = r.get("frames_uncoarsened")
+        fallback = f" (frames {', '.join(map(str, fell))} uncoarsened)" if fell else ""
+        out.append(f"| {r['level']}{fallback} | {r['dofs']} | {r['ms_per_frame']:.0f} | {100 * r['err_of_largest']:.2f} % | {r['readouts_within_2pc']}/{n} | "
                    f"{100 * r['err_per_readout_median']:.2f} % | {100 * r['err_per_readout_max']:.1f} % | {100 * r['err_anchored']:.3f} % |")
     within = [r["level"] for r in res["fem"] if r["err_anchored"] <= 0.01]
     out += ["", "FEM levels whose anchored readouts are within 1 % of the open-space values of the deformed body "
@@ -189,7 +213,8 @@ def main(argv=None) -> None:
     ap.add_argument("--family", choices=("bending", "twist_bend", "inflation"), default="bending",
                     help="bending: the arm bent in the y-z plane (mirror-symmetric); twist_bend: the arm's paper "
                          "example; inflation: the actuator's paper example")
-    ap.add_argument("--vy", type=float, default=-4.0, help="bending: tip force rate along y, N per frame")
+    ap.add_argument("--vy", type=float, default=-4.0,
+                    help="tip force rate along y, N per frame (bending only; the other families are the paper's examples)")
     ap.add_argument("--fem-levels", default="lean,fast,draft", help="finite element levels to compare")
     ap.add_argument("--panels", type=_panels, action="append", help="BEM panel set H:SMALLEST:GROWTH (m), coarse to fine; repeatable")
     ap.add_argument("--other-shells", action="store_true",
@@ -213,8 +238,7 @@ def main(argv=None) -> None:
             check_level_name(v)
         except ValueError as err:
             ap.error(f"--fem-levels: {err}")
-    default_panels = ACTUATOR_PANELS if a.family == "inflation" else PANELS
-    res = run(frames, a.vy, levels, tuple(a.panels) if a.panels else default_panels, a.family, a.other_shells)
+    res = run(frames, a.vy, levels, tuple(a.panels) if a.panels else None, a.family, a.other_shells)
     print(format_table(res))
     write_json(res, a.json)
     print(f"wrote {a.json}")

@@ -181,3 +181,25 @@ def test_air_shells_of_the_presets_and_their_swap():
     assert (coarse.grid.growth, coarse.grid.max_air, coarse.grid.coarsen) == (1.6, 1.0, ())
     # everything else of the level is untouched
     assert replace(coarse.grid, **ARM_AIR_SHELLS) == resolve_level(sc, "coarse").grid
+
+
+# Keys of the levels whose settings the refined shells must not touch, as
+# they were before that change (commit 597647e): shards, rest-state caches and
+# the paper datasets on disk are found by them.  A deliberate change of one of
+# these levels must update this table (and will redo the shards).
+UNCHANGED_KEYS = {
+    ("arm", "lean"): "745edbb3523705b5", ("arm", "fast"): "98bbb3af531f9c10",
+    ("actuator", "lean"): "3a30d0217eb9cef0", ("actuator", "fast"): "210398c3bfb89949",
+    ("actuator", "draft"): "672fbe9247d87813", ("actuator", "coarse"): "d1afc3b0b4a40299",
+    ("actuator", "medium"): "0ecf49634406fe6a", ("actuator", "fine"): "acd060a0d333d549",
+    ("actuator", "finest"): "eac1efb79f48e67b",
+}
+
+
+def test_levels_outside_the_refined_shells_keep_their_keys():
+    from cfsgen.scenes import actuator
+    from cfsgen.solvers.electrostatics.api import level_key
+
+    scenes = {"arm": arm(), "actuator": actuator()}
+    got = {k: level_key(resolve_level(scenes[k[0]], k[1])) for k in UNCHANGED_KEYS}
+    assert got == UNCHANGED_KEYS

@@ -75,7 +75,9 @@ class AirMapSettings:
         bending; 0.7 / 0.5 passes at the coarse level (min det F 0.029) but
         not at the "fast" and "draft" levels (frames 13-25 of twist_bend);
         0.7 / 0.35 passes at fast, draft, coarse and medium (smallest min
-        det F 0.028, draft, twist_bend frame 13).
+        det F 0.028, draft, twist_bend frame 13, with the air shells of
+        then; with draft's refined shells of 2026-12-15 the smallest is
+        0.051, fast, twist_bend frame 13: ``cfs-bench airmap``).
     min_j : smallest acceptable det F of an air cell (below it: error).
     fallbacks : (curvature_margin, twist_margin) pairs tried in turn when the
         map with the margins above inverts on a frame.  The map is a choice

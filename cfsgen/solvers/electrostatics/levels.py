@@ -32,7 +32,7 @@ shells growing by 1.6 up to 1 m thick left the opposite pairs of layers 3
 and 4 (the far-moving part of the bent arm) up to a third of their range
 off at every ``h``.  The arm's ``draft`` .. ``finest`` therefore use
 :data:`ARM_AIR_SHELLS` (growing by 1.3 up to 0.15 m, coarsened beyond 0.3 m
-and 0.9 m), which removes most of it for 6 % more unknowns (BENCHMARKS,
+and 0.9 m), which removes most of it for 3-12 % more unknowns (BENCHMARKS,
 "Air shells").  ``fast`` and ``lean`` keep the 1.6 / 1 m shells: at their
 cell size the refined shells trade one readout's error for another's
 against that solution and would cost their time budget.
@@ -46,8 +46,11 @@ from cfsgen.config import Scene
 from cfsgen.solvers.electrostatics.airmap import AirMapSettings
 from cfsgen.solvers.electrostatics.grid import GridSettings
 
-__all__ = ["EsLevel", "resolve_level", "check_level_name", "with_coarsened_shells", "without_coarsening", "LEVEL_NAMES", "level_for_h", "graded_level", "geometric_offsets", "ARM_AIR_SHELLS",
-           "LEGACY_AIR_SHELLS", "with_air_shells", "has_refined_air_shells"]
+__all__ = [
+    "EsLevel", "resolve_level", "check_level_name", "with_coarsened_shells", "without_coarsening", "LEVEL_NAMES",
+    "level_for_h", "graded_level", "geometric_offsets", "ARM_AIR_SHELLS", "LEGACY_AIR_SHELLS", "with_air_shells",
+    "has_refined_air_shells",
+]
 
 # h (m) of the arm's levels, coarse to fine.  The default level (the
 # ``Discretisation.electrostatics_level`` default, our choice) is "lean": see
@@ -61,12 +64,13 @@ LEVEL_NAMES = tuple(_ARM_H)  # integer levels index this, coarse to fine
 # file naming it cannot change meaning without its author noticing.
 _RENAMED = {"default": "'default' is no longer a level name: the default is now 'lean'; the former default is 'coarse'"}
 # "fast": the draft cell size with one grading line per edge
-# (and a first air shell of 0.2 h): arm 34k instead of 84k dofs, 0.2-0.25 s
-# per frame.  Faster-growing shells (2.0) were tried and inverted the air map
-# in the twist episodes.  Measured on the paper's bending example against
-# "fine" (cfs-bench accuracy): anchored raw readouts within 0.13 %, calibrated
-# readouts within 1.5 % of the largest readout range (1.65 % of its own range
-# for the median readout), the FEM's own raw readouts 10 % high.
+# (and a first air shell of 0.2 h) and the legacy air shells: arm 34k instead
+# of draft's 86k dofs, 0.2-0.25 s per frame.  Faster-growing shells (2.0)
+# were tried and inverted the air map in the twist episodes.  Measured on the
+# paper's bending example against "fine" (cfs-bench accuracy, 2026-12-15):
+# anchored raw readouts within 0.14 %, calibrated readouts within 1.5 % of
+# the largest readout range (2.1 % of its own range for the median
+# readout), the FEM's own raw readouts 10 % high.
 # "lean": "fast" with the far shells coarsened (every other surface line
 # dropped beyond 5 h and again beyond 15 h from the body; hanging nodes, see
 # grid.py): arm 19.6k instead of 34.4k unknowns, a factor with 6.0M instead of
@@ -84,11 +88,14 @@ LEAN_EXTRA_FALLBACK = (0.7, 0.2)  # (curvature_margin, twist_margin)
 LEAN_COARSEN = (5.0, 15.0)  # coarsening offsets of "lean", in units of the level's h
 # Air shells of the arm's preset levels "draft" .. "finest" (our choice):
 # thickness growing by 1.3 from the first shell up to 0.15 m, every other
-# surface line dropped beyond 0.3 m and again beyond 0.9 m.  Measured on the
-# y-z bend of cfs-bench deformed at h = 12.5 mm against the boundary element
-# solution (frames 10, 20, 40): readouts within 2 % of their range 17 of 24
-# instead of 10, the worst 19 % instead of 32 %, 137k instead of 130k
-# unknowns; coarsening from 0.1 m instead moved layer 4's readouts.
+# surface line dropped beyond 0.3 m and again beyond 0.9 m.  Measured by
+# cfs-bench deformed --other-shells (the y-z bend, frames 10, 20, 40, against
+# the boundary element solution; errors of each readout's largest |c|): at
+# `coarse` 17 of 24 readouts within 2 % instead of 10, the opposite pairs of
+# layers 3 and 4 within 1-14 % instead of 10-33 %, for 137k instead of 130k
+# unknowns; at `fine` 18 instead of 15, worst 8.8 % instead of 44 %.  Growth
+# 1.15 without coarsening (326k unknowns at `coarse`) changes little more;
+# coarsening from 0.1 m moved layer 4's readouts.
 ARM_AIR_SHELLS = {"growth": 1.3, "max_air": 0.15, "coarsen": (0.3, 0.9)}
 
 
@@ -174,13 +181,14 @@ LEGACY_AIR_SHELLS = {"growth": 1.6, "max_air": 1.0, "coarsen": ()}
 def with_air_shells(level: EsLevel, refined: bool) -> EsLevel:
     """``level`` with the refined (:data:`ARM_AIR_SHELLS`) or the legacy (growth 1.6 up to 1 m) air shells.
 
-    A level coarsened by its own rule (``lean``) keeps that coarsening; the
-    others take the coarsening of the chosen shells.  Named
-    ``<name>/refined-shells`` or ``<name>/legacy-shells``; for measuring what
-    the choice costs (``cfs-bench deformed --other-shells``).
+    A level coarsened by the ``lean`` rule keeps that coarsening; the others
+    take the coarsening of the chosen shells.  Named ``<name>/refined-shells``
+    or ``<name>/legacy-shells``; for measuring what the choice costs
+    (``cfs-bench deformed --other-shells``).  The refined shells' lengths are
+    absolute and sized for the arm; on a chamber level they are a probe.
     """
     g = level.grid
-    own = bool(g.coarsen) and tuple(g.coarsen) != ARM_AIR_SHELLS["coarsen"]
+    own = bool(g.coarsen) and tuple(g.coarsen) == tuple(f * g.h_xy for f in LEAN_COARSEN)
     shells = dict(ARM_AIR_SHELLS if refined else LEGACY_AIR_SHELLS)
     if own:
         shells["coarsen"] = g.coarsen
