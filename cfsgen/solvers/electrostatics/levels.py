@@ -235,6 +235,7 @@ def resolve_level(scene: Scene, level: str | int | EsLevel | None = None) -> EsL
         return replace(with_coarsened_shells(fast), air=replace(fast.air, fallbacks=fast.air.fallbacks + (LEAN_EXTRA_FALLBACK,)))
     if level == "fast":
         extra = _fast_overrides(h)
-    else:  # the chamber family keeps the 1.6 / 1 m shells (not measured against a deformed BEM)
+    else:  # the chamber family keeps the 1.6 / 1 m shells: the arm's refined ones do not lower its
+        # largest error against the deformed BEM (cfs-bench deformed --family inflation --other-shells)
         extra = {} if chamber else dict(ARM_AIR_SHELLS)
     return level_for_h(h, name=level, chamber=chamber, **extra)
