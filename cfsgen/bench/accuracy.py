@@ -149,7 +149,7 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("lean", "f
     below_ref = es_rows[:-1]
     es_raw = next((r["level"] for r in below_ref if r["err_raw"] <= TARGETS["raw"]), None)
     es_calibrated = [r["level"] for r in below_ref if r["err_calibrated"] <= TARGETS["calibrated"]]
-    return {
+    res = {
         "benchmark": "accuracy",
         "scene": scene_name,
         "family": example.family,
@@ -167,6 +167,39 @@ def run(scene_name: str = "arm", mech_levels=(0, 1, 2, 3), es_levels=("lean", "f
         "C_open_pF": None if C_open is None else C_open.tolist(),
         "note": "errors against the finest level of each solver; the electrostatics sweep runs on the finest mechanics",
     }
+    res["reference_error_estimate"] = reference_error_estimate(res)
+    return res
+
+
+def reference_error_estimate(res: dict) -> dict | None:
+    """The reference level's own error in calibrated readouts, estimated at first order in h.
+
+    With the two finest electrostatics levels of ``res`` at cell sizes
+    h_prev > h_ref (same family), the first-order extrapolation to h = 0 puts
+    the reference's error at |c_ref - c_prev| h_ref / (h_prev - h_ref) (per
+    readout, the largest over the frames), here relative to each readout's
+    range as the calibrated target is.  Where it exceeds the target, no level
+    can be checked against that target with this reference.  ``None`` if the
+    two finest levels have the same h (no estimate).  Measured on the bent
+    arm, this first-order extrapolation of ``medium`` and ``fine`` agrees
+    with the boundary element solution of the deformed body on 21 of 24
+    readouts within 2 % (BENCHMARKS, "Air shells").
+    """
+    from cfsgen.solvers.electrostatics.levels import resolve_level
+
+    rows = res["electrostatics"]
+    if len(rows) < 2:
+        return None
+    scene = builtin_scene(res["scene"])
+    prev, ref = rows[-2], rows[-1]
+    h_prev, h_ref = (resolve_level(scene, r["level"]).grid.h_xy for r in (prev, ref))
+    if not h_prev > h_ref:
+        return None
+    c_ref, c_prev = np.array(ref["calibrated"]), np.array(prev["calibrated"])
+    span = np.ptp(np.vstack([np.zeros(c_ref.shape[1]), c_ref]), axis=0)
+    est = np.abs(c_ref - c_prev).max(axis=0) * h_ref / (h_prev - h_ref) / np.maximum(span, 1e-300)
+    return {"from": [prev["level"], ref["level"]], "h_m": [h_prev, h_ref], "per_readout": est.tolist(),
+            "readouts_above_target": int(np.sum(est > TARGETS["calibrated"])), "worst": float(est.max())}
 
 
 def format_table(res: dict) -> str:
@@ -198,6 +231,12 @@ def format_table(res: dict) -> str:
         below = c["electrostatics_levels_below_reference_within_calibrated_target"]
         out.append(f"fastest electrostatics level within the raw target: {c['electrostatics_level_raw_target']}; "
                    f"levels below the reference within the calibrated target: {', '.join(below) if below else 'none'}")
+    est = res.get("reference_error_estimate")
+    if est:
+        n = len(est["per_readout"])
+        out.append(f"reference's own calibrated error, first order in h from {est['from'][0]} and {est['from'][1]}: "
+                   f"above the target on {est['readouts_above_target']}/{n} readouts (worst {100 * est['worst']:.1f} % of "
+                   "the range); there no level can be checked against the calibrated target with this reference")
     return "\n".join(out)
 
 
