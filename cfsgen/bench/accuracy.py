@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from cfsgen.config import FAMILIES, Bending, Discretisation, Inflation, Scene
+from cfsgen.io import atomic_path
 from cfsgen.scenes import builtin_scene
 from cfsgen.solvers.mechanics import Mechanics
 
@@ -265,6 +266,10 @@ def plot(res: dict, path: str | Path) -> None:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        # atomically: a finished PNG or none (the temporary name ends in .tmp)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=120, format="png")
+    finally:
+        plt.close(fig)
 

@@ -194,9 +194,12 @@ def validate_merged(ds: xr.Dataset) -> None:
             raise MergeError(f"{v} must be shared, not per episode")
 
 
-def write_merged(ds: xr.Dataset, path: str | os.PathLike) -> Path:
-    """Validate and write a merged dataset atomically (compressed NetCDF4)."""
-    path = Path(path)
+def _write_temporary(ds: xr.Dataset, path: Path) -> Path:
+    """Validate ``ds`` and write it to a new temporary file beside ``path``, re-read and validated.
+
+    Returns the temporary file; the caller renames it onto ``path``.  On any
+    error the temporary file is removed.
+    """
     validate_merged(ds)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -208,6 +211,17 @@ def write_merged(ds: xr.Dataset, path: str | os.PathLike) -> Path:
             os.fsync(f.fileno())
         set_default_mode(tmp)
         validate_merged(read_merged(tmp))
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return tmp
+
+
+def write_merged(ds: xr.Dataset, path: str | os.PathLike) -> Path:
+    """Validate and write a merged dataset atomically (compressed NetCDF4)."""
+    path = Path(path)
+    tmp = _write_temporary(ds, path)
+    try:
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -264,4 +278,20 @@ def store_splits(
     t = t.copy()
     t["split_classify"] = ("episode", lt.astype(object), attrs)
     out = Path(out_dir)
-    return write_merged(b, out / "bending.nc"), write_merged(t, out / "twist_bend.nc")
+    # The two files belong together (split_classify is one draw over both), so
+    # both are written and validated as temporaries before either is renamed
+    # into place: a failure while writing leaves both earlier files as they
+    # were.  What remains is the short window between the two renames (a
+    # crash there leaves a new bending.nc beside the earlier twist_bend.nc);
+    # it cannot be closed with two files and plain renames.
+    targets = (out / "bending.nc", out / "twist_bend.nc")
+    temporaries: list[Path] = []
+    try:
+        for ds, path in zip((b, t), targets):
+            temporaries.append(_write_temporary(ds, path))
+        for tmp, path in zip(temporaries, targets):
+            os.replace(tmp, path)
+    finally:
+        for tmp in temporaries:
+            tmp.unlink(missing_ok=True)
+    return targets

@@ -45,10 +45,11 @@ def axis_nodes(breaks: list[float], h: float) -> np.ndarray:
 
 # (cells across the section, cells along the body) per level, solid bodies.
 # Our choice, measured on the arm's examples (cfs-bench mechanics, tip
-# displacement against level 3 over frames 10-40): one cell across the
-# section (level 0) resolves bending (0.22 %) but not the section's warping
-# under a large twist (3.1 % on twist_bend); two cells of aspect ratio 2
-# (level 1, the arm's default) give 0.10 % and 0.21 % for about 3x the time.
+# displacement against the finest level 4 over frames 10-40): one cell across
+# the section (level 0) resolves bending (0.22 %) but not the section's
+# warping under a large twist (3.1 % on twist_bend); two cells of aspect
+# ratio 2 (level 1, the arm's default) give 0.105 % and 0.246 % for about 3x
+# the time.
 SOLID_LEVELS: tuple[tuple[int, int], ...] = ((1, 10), (2, 10), (2, 20), (3, 30), (4, 40), (6, 60))
 # cells through each chamber wall per level, chamber bodies
 WALL_LEVELS: tuple[int, ...] = (1, 2, 3, 4, 6, 8)

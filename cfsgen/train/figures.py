@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cfsgen.io import atomic_path
+
 __all__ = ["force_error_figure", "force_episodes_figure", "classify_episodes_figure", "history_figure"]
 
 
@@ -24,12 +26,15 @@ def _plt():
 
 
 def _save(fig, path: str | Path) -> Path:
+    """Write ``fig`` as PNG atomically (a finished file or none) and close it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=120)
-    tmp.replace(path)
-    _plt().close(fig)
+    try:
+        # a unique temporary name beside ``path``, removed on error; it ends
+        # in .tmp, so the format must be given
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=120, format="png")
+    finally:
+        _plt().close(fig)
     return path
 
 

@@ -15,7 +15,7 @@ order in the smallest panel, as at rest) and the faceting of the curved
 surface (second order in the panel size over the radius of curvature).
 Both largely cancel in the ratio to the rest state on the same panels,
 C_def / C_rest, which is what the finite element episodes report as their
-calibrated readouts; ``cfs-bench reference --deformed`` measures it.
+calibrated readouts; ``cfs-bench deformed`` measures it.
 
 Mirror symmetry is used only where the caller says the deformation has it
 (a bend in a plane of symmetry); it is checked on the deformed panels.
