@@ -79,7 +79,10 @@ def _twist_bend_behaviour(family):
     assert twist < bend
     slope_before = c[13] - c[12]
     slope_after = c[14] - c[13]
-    flipped = np.sum(np.sign(slope_before) != np.sign(slope_after))
+    # only readouts that move: the ones that hardly move (opposite pairs) have
+    # slopes at discretisation level, whose sign means nothing
+    moving = np.minimum(np.abs(slope_before), np.abs(slope_after)) > 1e-3 * max(np.abs(v).max() for v in c.values())
+    flipped = np.sum(moving & (np.sign(slope_before) != np.sign(slope_after)))
     assert flipped >= 3, flipped
 
 

@@ -204,6 +204,11 @@ def test_bending_tip_matches_large_deformation_facts():
     d = recs[-1].tip_displacement
     assert 0.65 < np.hypot(d[0], d[1]) < 0.75
     assert 0.33 < d[2] < 0.42
+    # and within the 0.5 % tip target of the converged solution (level 4,
+    # BENCHMARKS "Mechanics": (-108.5, -699.3, 374.6) mm at frame 40; level 1
+    # was measured 0.105 % off it over frames 10-40)
+    ref = np.array([-0.1085, -0.6993, 0.3746])
+    assert np.linalg.norm(d - ref) < 5e-3 * np.linalg.norm(ref), d
     # the tip swings in the direction of the force
     assert np.dot(d[:2], [-0.613, -3.953]) > 0
 

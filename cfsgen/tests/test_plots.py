@@ -29,9 +29,17 @@ def test_sim_vtk_and_plot_mechanics_only(tmp_path: Path):
     assert len(frames) == 4 and (tmp_path / "vtk" / "episode.pvd").exists()
     m = meshio.read(frames[-1])
     assert "hexahedron" in m.cells_dict and "line" in m.cells_dict  # body and electrode outlines
-    # the deformed vertices of the VTU are the reference vertices plus the stored displacement
-    assert np.abs(m.point_data["displacement"]).max() > 0
-    assert np.isclose(np.abs(m.point_data["displacement"]).max(), 1e-3 * np.abs(u[-1]).max(), rtol=0.05)
+    # the deformed vertices of the VTU are the reference vertices (those of the
+    # rest frame's file) plus the stored displacement of that frame (mm -> m);
+    # the mesh vertices come first in both numberings.  float64 throughout, so
+    # only round-off of the sum separates them.
+    nv = m.cells_dict["hexahedron"].max() + 1
+    rest = meshio.read(frames[0])
+    disp = m.point_data["displacement"][:nv]
+    assert np.abs(disp).max() > 0.01  # the episode moved the tip by centimetres
+    np.testing.assert_allclose(disp, 1e-3 * u[-1][:nv], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m.points[:nv], rest.points[:nv] + disp, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(rest.point_data["displacement"][:nv], 0.0)
     r = subprocess.run([sys.executable, "-c", "from cfsgen.plots.cli import plot_app; plot_app()", str(out), "--out", str(tmp_path / "fig")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
