@@ -26,6 +26,20 @@ SPD = 2  # real symmetric positive definite: upper triangle given
 NONSYMMETRIC = 11  # real non-symmetric: whole matrix given
 
 
+def _mkl_loader():
+    """``pypardiso``'s loaded MKL, from the solver instance it makes at import (``pypardiso.ps``).
+
+    Each new ``PyPardisoSolver`` searches the environment's library folders
+    recursively for ``mkl_rt`` (measured 0.45 s per instance here); only the
+    library handles are used from it, never its state, so sharing one is
+    safe and saves that search for every :class:`Pardiso` made (profiled:
+    0.9 s of a 12 s ``cfs-sim arm bending``).
+    """
+    import pypardiso  # optional: MKL is a large dependency
+
+    return pypardiso.ps
+
+
 class Pardiso:
     """One Pardiso instance for a CSR pattern (0-based, sorted columns, diagonal present).
 
@@ -39,11 +53,9 @@ class Pardiso:
     """
 
     def __init__(self, indptr: np.ndarray, indices: np.ndarray, mtype: int = SPD):
-        import pypardiso  # optional: MKL is a large dependency
-
         if mtype not in (SPD, NONSYMMETRIC):
             raise ValueError(f"unsupported Pardiso matrix type {mtype}; use {SPD} (SPD) or {NONSYMMETRIC} (non-symmetric)")
-        loader = pypardiso.PyPardisoSolver()
+        loader = _mkl_loader()
         self._lib = loader._mkl_pardiso
         self._mkl = loader.libmkl
         self.mtype = mtype
