@@ -47,15 +47,17 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 FAMILIES = ("bending", "twist_bend")
+#: the first frame the classifier reads (it reads frames 15..40, cfsgen.train.config.classify_config)
+CLASSIFY_FIRST_FRAME = 15
 
 
 class WorkflowConfig(BaseModel):
     """Configuration of the whole workflow (validated data, every field has a default)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     out: Path = Field(Path("data"), description="data folder (shards, manifests, merged files, splits)")
     runs: Path = Field(Path("runs"), description="folder of training runs and the report")
@@ -77,6 +79,8 @@ class WorkflowConfig(BaseModel):
     epochs: int | None = Field(None, gt=0, description="training epochs (None: the paper's 200)")
     figures: bool = Field(True, description="write the training figures")
 
+    _scene: object = PrivateAttr(None)  # the loaded scene (cfsgen.config.Scene), set by _valid_scene
+
     @field_validator("ranges")
     @classmethod
     def _valid_ranges(cls, v: dict) -> dict:
@@ -84,6 +88,53 @@ class WorkflowConfig(BaseModel):
 
         SamplingRanges.model_validate(v)
         return v
+
+    @model_validator(mode="after")
+    def _valid_scene(self) -> "WorkflowConfig":
+        """Load the scene now, so a bad scene, family or frame count fails here, before any task runs."""
+        from cfsgen.config import FAMILIES as LOADS
+        from cfsgen.config import ConfigError, load_scene
+        from cfsgen.pipeline.sampling import SamplingRanges
+        from cfsgen.scenes import builtin_scene
+
+        if self.scene_config is not None:
+            try:
+                scene = load_scene(self.scene_config)
+            except ConfigError as err:
+                raise ValueError(f"scene_config: {err}") from None
+            except OSError as err:  # a folder, unreadable, ...
+                raise ValueError(f"scene_config: cannot read {self.scene_config}: {err.strerror or err}") from None
+        else:
+            try:
+                scene = builtin_scene(self.scene)
+            except KeyError as err:
+                raise ValueError(f"scene: {err.args[0]}") from None
+        missing = [f for f in FAMILIES if f not in scene.families]
+        if missing:
+            where = "scene_config" if self.scene_config is not None else "scene"
+            raise ValueError(f"{where}: scene {scene.name!r} has no {' or '.join(missing)} episodes "
+                             f"(it has {', '.join(scene.families)}); the workflow needs {' and '.join(FAMILIES)}")
+        if self.trains() and self.frames is not None and self.frames < CLASSIFY_FIRST_FRAME:
+            raise ValueError(f"frames: {self.frames} is below {CLASSIFY_FIRST_FRAME}, the classifier's first frame "
+                             "(it reads frames 15..40); set frames >= 15 or train = false")
+        ranges = SamplingRanges.model_validate(self.ranges)
+        for fam in FAMILIES:
+            base = LOADS[fam]() if self.frames is None else LOADS[fam](frames=self.frames)
+            try:
+                ranges.check(fam, base)
+            except ConfigError as err:
+                raise ValueError(f"ranges: {err}") from None
+        self._scene = scene
+        return self
+
+    def scene_name(self) -> str:
+        """The name of the scene the workflow simulates (its data go to ``out/<name>``)."""
+        return self._scene.name  # type: ignore[attr-defined]
+
+    @property
+    def root(self) -> Path:
+        """The scene's data folder, where the batches write (``BatchConfig.folder``'s parent)."""
+        return self.out / self.scene_name()
 
     def with_capacitance(self) -> bool:
         if self.capacitance == "auto":
@@ -97,12 +148,14 @@ class WorkflowConfig(BaseModel):
 #: Named presets; "ci" is the small configuration that CI runs end to end.
 PRESETS: dict[str, dict] = {
     "paper": {},
-    # the paper's datasets and models at the "fast" electrostatics level
-    # (configs/arm-fast.toml): 90 min on 2 cores
-    "paper-fast": {"scene_config": "configs/arm-fast.toml", "out": "data-fast", "runs": "runs-fast"},
+    # the README's results with the earlier defaults, mechanics level 0 (the arm's
+    # default is now level 1; "paper" runs that): the paper's datasets and models
+    # at the "fast" electrostatics level (configs/arm-fast.toml), 90 min on 2 cores
+    "paper-fast": {"scene_config": "configs/arm-fast.toml", "level": 0, "out": "data-fast", "runs": "runs-fast"},
     # the same at the "lean" level, the default (configs/arm-lean.toml makes it
-    # explicit): far shells coarsened, 42 min on 2 cores
-    "paper-lean": {"scene_config": "configs/arm-lean.toml", "out": "data-lean", "runs": "runs-lean"},
+    # explicit; far shells coarsened) with mechanics level 0: 42 min on 2 cores
+    # (44 min at the current default, mechanics level 1: the "paper" preset)
+    "paper-lean": {"scene_config": "configs/arm-lean.toml", "level": 0, "out": "data-lean", "runs": "runs-lean"},
     "ci": {
         "out": "build/ci/data",
         "runs": "build/ci/runs",
@@ -145,18 +198,19 @@ def load_config(name_or_path: str, overrides: Sequence[str] = ()) -> WorkflowCon
         return WorkflowConfig.model_validate(data)
     except ValidationError as err:
         lines = ["workflow: error: invalid configuration:"]
-        lines += [f"  {'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors()]
+        for e in err.errors():  # a whole-config check has no loc; its message starts with the field
+            loc, msg = ".".join(map(str, e["loc"])), e["msg"].removeprefix("Value error, ")
+            lines.append(f"  {loc}: {msg}" if loc else f"  {msg}")
         raise SystemExit("\n".join(lines)) from None
 
 
 # ------------------------------------------------------------------ actions
 def batch_config(cfg: WorkflowConfig, family: str):
-    from cfsgen.config import Discretisation, load_scene
+    from cfsgen.config import Discretisation
     from cfsgen.pipeline.batch import BatchConfig
     from cfsgen.pipeline.sampling import SamplingRanges
-    from cfsgen.scenes import builtin_scene
 
-    scene = load_scene(cfg.scene_config) if cfg.scene_config else builtin_scene(cfg.scene)
+    scene = cfg._scene  # loaded and validated with the config
     if cfg.level is not None:
         scene = scene.model_copy(update={"discretisation": Discretisation.model_validate(
             {**scene.discretisation.model_dump(), "level": cfg.level})})
@@ -198,7 +252,7 @@ def _merge(cfg: WorkflowConfig, family: str) -> bool:
 def _split(cfg: WorkflowConfig) -> None:
     from cfsgen.datasets.merge import store_splits
 
-    root = cfg.out / cfg.scene
+    root = cfg.root
     store_splits(root / "bending.nc", root / "twist_bend.nc", root / "splits", seed=cfg.split_seed)
 
 
@@ -207,7 +261,7 @@ def _train(cfg: WorkflowConfig, task: str) -> None:
 
     from cfsgen.train.cli import train_app
 
-    splits = cfg.out / cfg.scene / "splits"
+    splits = cfg.root / "splits"
     data = [str(splits / "bending.nc")] + ([str(splits / "twist_bend.nc")] if task == "classify" else [])
     args = [task, *data, "--out", str(cfg.runs / task), "--quiet", "--figures" if cfg.figures else "--no-figures"]
     if cfg.epochs is not None:
@@ -220,12 +274,12 @@ def _report(cfg: WorkflowConfig) -> None:
     from cfsgen.io import atomic_write_text
     from cfsgen.pipeline.manifest import Manifest
 
-    lines = ["# Report", "", f"Scene `{cfg.scene}`, seed {cfg.seed}, level {cfg.level if cfg.level is not None else 'default'}, "
+    lines = ["# Report", "", f"Scene `{cfg.scene_name()}`, seed {cfg.seed}, level {cfg.level if cfg.level is not None else 'default'}, "
              f"capacitance {'on' if cfg.with_capacitance() else 'off'}.", "",
              "| family | episodes | frames | missing | simulation time (s, sum over episodes) |", "|---|---|---|---|---|"]
     for fam in FAMILIES:
-        ds = read_merged(cfg.out / cfg.scene / "splits" / f"{fam}.nc")
-        m = Manifest.load(cfg.out / cfg.scene / fam / "manifest.json")
+        ds = read_merged(cfg.root / "splits" / f"{fam}.nc")
+        m = Manifest.load(cfg.root / fam / "manifest.json")
         wall = sum(e.wall_s for e in m.episodes.values())
         lines.append(f"| {fam} | {ds.sizes['episode']} | {ds.sizes['frame']} | {ds.attrs.get('episodes_missing', '[]')} | {wall:.1f} |")
         for var in ("split_force", "split_classify"):
@@ -255,7 +309,7 @@ def tasks(cfg: WorkflowConfig) -> dict:
     """The doit namespace of the workflow: ``task_*`` generators and ``DOIT_CONFIG``."""
     from doit.tools import config_changed
 
-    root = cfg.out / cfg.scene
+    root = cfg.root
     ident = cfg.model_dump(mode="json", exclude={"workers", "scheduler", "figures", "runs", "retry_failed"})
     ident["capacitance"] = cfg.with_capacitance()
     data_keys = ("scene", "scene_config", "level", "frames", "seed", "ranges", "capacitance")
@@ -383,7 +437,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if importlib.util.find_spec("doit") is None:
         raise SystemExit("workflow: error: the task graph needs doit (pip install 'doit>=0.36')")
-    cfg = load_config(args.config, args.set)
+    try:
+        cfg = load_config(args.config, args.set)
+    except SystemExit as err:  # bad input: the message, and exit code 2 like the other commands
+        if not isinstance(err.code, str):
+            raise
+        print(err.code, file=sys.stderr)
+        return 2
     if not cfg.with_capacitance():
         print("note: no capacitances in this configuration; the train rules are left out", file=sys.stderr)
     if args.dry_run:

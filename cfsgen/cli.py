@@ -53,8 +53,8 @@ def resolve_scene(scene: str, config: Optional[Path], level: Optional[int], es_l
 
     if config is not None:
         sc = load_scene(config)
-        if sc.name != scene and scene not in BUILTIN:
-            raise ConfigError(f"scene: {scene!r} does not match the config's scene {sc.name!r}")
+        if sc.name != scene:
+            raise ConfigError(f"scene: {scene!r} does not match the scene of --config {config}, {sc.name!r}")
     else:
         if scene not in BUILTIN:
             raise ConfigError(f"scene: unknown scene {scene!r}; built-in scenes: {sorted(BUILTIN)}")
@@ -84,6 +84,8 @@ def resolve_load(scene: Scene, family: str, params: list[str], frames: Optional[
         if "=" not in p:
             raise ConfigError(f"--set {p!r}: expected key=value")
         k, v = p.split("=", 1)
+        if k.strip() == "family":  # the FAMILY argument, checked against the scene above
+            raise ConfigError(f"--set {p!r}: family is the FAMILY argument, not a load parameter")
         data[k.strip()] = _parse_value(v.strip())
     if frames is not None:
         data["frames"] = frames
@@ -113,6 +115,8 @@ def sim(
         ld = resolve_load(sc, family, set_, frames)
     except ConfigError as err:
         fail(str(err))
+    if not mechanics_only and not sc.readout_pairs():
+        fail(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --mechanics-only")
     out = out or Path(f"{sc.name}-{ld.family}.nc")
     if out.exists() and out.is_dir():
         fail(f"--out {out} is a directory")
@@ -123,6 +127,16 @@ def sim(
         probe.unlink()
     except OSError as err:
         fail(f"--out {out}: cannot write there ({err.strerror})")
+    if vtk is not None:
+        if vtk.exists() and not vtk.is_dir():
+            fail(f"--vtk {vtk} exists and is not a folder")
+        try:
+            vtk.mkdir(parents=True, exist_ok=True)
+            probe = vtk / ".cfs-sim.probe"
+            probe.write_text("")
+            probe.unlink()
+        except OSError as err:
+            fail(f"--vtk {vtk}: cannot write there ({err.strerror})")
 
     from tqdm import tqdm
 

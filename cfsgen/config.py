@@ -50,7 +50,9 @@ class ConfigError(ValueError):
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # allow_inf_nan=False: a NaN or an infinity (TOML's ``nan``/``inf``, ``--set vx=nan``,
+    # or ``1e400``) is refused naming the field, for every float of every model here
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------- geometry
@@ -198,8 +200,8 @@ class Discretisation(_Frozen):
     capacitance solver's preset (see :mod:`cfsgen.solvers.electrostatics.levels`).
     Both defaults are our choice.  ``level`` defaults to 0 here; the arm
     scene sets 1 (2 x 2 x 10 quadratic cells), the coarsest within the 0.5 %
-    tip-displacement target on both paper examples (0.10 % bending, 0.21 %
-    twist_bend; level 0 is 3.1 % off on twist_bend), see
+    tip-displacement target on both paper examples (0.105 % bending, 0.246 %
+    twist_bend from the finest level 4; level 0 is 3.1 % off on twist_bend), see
     :data:`cfsgen.solvers.mesh.SOLID_LEVELS`.  The electrostatics default
     (``lean``) is the fastest level within the raw-readout target (1 %) once
     absolute readouts are anchored to the open-space rest value
@@ -220,8 +222,10 @@ class Discretisation(_Frozen):
 
     level: int = Field(0, ge=0, le=5)
     electrostatics_level: str = Field("lean", description="electrostatics preset: lean, fast, draft, coarse, medium, fine, finest")
-    cells_xy: int | None = Field(None, ge=1)
-    cells_z: int | None = Field(None, ge=1)
+    # upper bounds: twice the finest preset's (SOLID_LEVELS[5] = 6 x 60, WALL_LEVELS[5] = 8);
+    # beyond them a mesh only fails on memory, after the work has started
+    cells_xy: int | None = Field(None, ge=1, le=12)
+    cells_z: int | None = Field(None, ge=1, le=120)
     quadrature_order: int = Field(5, ge=3, le=9, description="exact polynomial degree")
     # Our choice, measured: see cfsgen/solvers/mechanics.py (Mechanics) for the
     # numbers.  Only laws with an isochoric/volumetric split (Ogden) are
@@ -330,7 +334,8 @@ FAMILIES: dict[str, type[_Family]] = {
 class Scene(_Frozen):
     """One robot with its sensor array: geometry, material, electrodes, loads."""
 
-    name: str
+    # a path component of every output (OUT/<name>/..., cfs-sim's <name>-<family>.nc)
+    name: str = Field(..., pattern=r"^[A-Za-z0-9_.-]+$", description="letters, digits, '_', '.', '-'")
     geometry: Geometry
     material: Material
     electrodes: tuple[Electrode, ...]
@@ -341,6 +346,13 @@ class Scene(_Frozen):
     discretisation: Discretisation = Discretisation()
     gravity: bool = False
 
+    @field_validator("name")
+    @classmethod
+    def _not_dots(cls, v: str) -> str:
+        if v in (".", ".."):
+            raise ValueError(f"{v!r} is not a usable folder name")
+        return v
+
     @field_validator("families")
     @classmethod
     def _known_families(cls, v: tuple[str, ...]) -> tuple[str, ...]:
@@ -349,8 +361,20 @@ class Scene(_Frozen):
                 raise ValueError(f"unknown family {f!r}; known: {sorted(FAMILIES)}")
         return v
 
+    @field_validator("layers")
+    @classmethod
+    def _layers_read_out(cls, v: tuple[tuple[int, ...], ...]) -> tuple[tuple[int, ...], ...]:
+        for k, layer in enumerate(v):
+            if len(layer) < 2:
+                raise ValueError(f"layers[{k}] has {len(layer)} electrode(s); a layer needs at least 2 to give a readout")
+        return v
+
     @model_validator(mode="after")
     def _electrodes_on_faces(self) -> "Scene":
+        if "inflation" in self.families and self.geometry.chamber is None:
+            raise ValueError("families: 'inflation' needs geometry.chamber (a closed chamber to pressurise)")
+        if self.electrodes and not self.layers:
+            raise ValueError("layers: the scene has electrodes but no layer, so no readouts")
         lo, hi = self.geometry.body.lo, self.geometry.body.hi
         tol = 1e-12
         for n, e in enumerate(self.electrodes):

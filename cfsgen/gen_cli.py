@@ -133,8 +133,14 @@ def check_inputs(
     sc = _scene(scene, config, level, es_level)
     if family not in sc.families:
         raise InputError(f"--family: scene {sc.name!r} has no family {family!r}; it has {', '.join(sc.families)}")
+    if capacitance and not sc.readout_pairs():
+        raise InputError(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --no-capacitance")
     try:
         rg = load_ranges(ranges) if ranges is not None else SamplingRanges()
+        base = FAMILIES[family]()
+        # every draw must be a valid load: check the ranges' ends against the family's fields
+        rg.check(family, base if frames is None else base.model_copy(update={"frames": frames}),
+                 source=f"sampling ranges in {ranges}" if ranges is not None else "sampling ranges")
     except ConfigError as err:
         raise InputError(str(err)) from None
     _check_writable(out)

@@ -100,6 +100,7 @@ class BatchConfig:
             raise ValueError(f"scene {self.scene.name!r} has no family {self.family!r} (it has {list(self.scene.families)})")
         if self.frames is not None and self.frames < 1:
             raise ValueError(f"frames must be positive, got {self.frames}")
+        self.ranges.check(self.family, self.base_load())  # a ConfigError (a ValueError) naming the field
         object.__setattr__(self, "out", Path(self.out))
 
     @property

@@ -15,6 +15,8 @@ m/s, matching the fields of the load-family configs in :mod:`cfsgen.config`.
 from __future__ import annotations
 
 import logging
+import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +48,8 @@ Range = tuple[float, float]
 
 
 class _Ranges(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # allow_inf_nan=False: a NaN or infinite bound is refused naming the field
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -54,6 +57,8 @@ class _Ranges(BaseModel):
             lo, hi = value
             if not hi >= lo:
                 raise ValueError(f"{name}: upper bound {hi} is below lower bound {lo}")
+            if not math.isfinite(hi - lo):  # numpy's uniform draw overflows
+                raise ValueError(f"{name}: the range [{lo}, {hi}] is too wide (its width overflows)")
         return self
 
 
@@ -88,11 +93,17 @@ class InflationRanges(_Ranges):
 
     inflow_speed: Range = Field(default=(0.3, 1.0), description="m/s")
 
+    @model_validator(mode="after")
+    def _positive(self):
+        if not self.inflow_speed[0] > 0:
+            raise ValueError(f"inflow_speed: lower bound {self.inflow_speed[0]} must be > 0 (the inflow speed is positive)")
+        return self
+
 
 class SamplingRanges(BaseModel):
     """The sampling ranges of every family (our choice; SCENES.md defaults)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     bending: BendingRanges = BendingRanges()
     twist_bend: TwistBendRanges = TwistBendRanges()
@@ -107,6 +118,22 @@ class SamplingRanges(BaseModel):
     def digest(self, family: str) -> str:
         """Hash of one family's ranges (what makes its episodes stale when changed)."""
         return config_hash(self.for_family(family))
+
+    def check(self, family: str, base=None, source: str = "sampling ranges") -> None:
+        """Raise :class:`ConfigError` if a draw from ``family``'s ranges can be an invalid load.
+
+        The family's field constraints are intervals, so building the load
+        with every sampled field at its lower bound, then at its upper bound,
+        finds any range that reaches outside them, before any episode runs.
+        """
+        base = base if base is not None else FAMILIES[family]()  # type: ignore[call-arg]
+        for end, pick in (("lower", lambda r: r[0]), ("upper", lambda r: r[1])):
+            upd = _sampled_fields(family, self, pick)
+            try:
+                type(base).model_validate({**base.model_dump(), **upd})
+            except ValidationError as err:
+                why = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors())
+                raise ConfigError(f"invalid {source}:\n  {family}: at the {end} bounds the load is invalid ({why})") from None
 
 
 def load_ranges(path: str | Path) -> SamplingRanges:
@@ -172,20 +199,27 @@ def sample_load(
     if base.family != family:
         raise ValueError(f"base load is of family {base.family!r}, not {family!r}")
     rng = episode_rng(seed, family, index)
+    upd = _sampled_fields(family, ranges, lambda r: _u(rng, r))
+    # model_validate (not model_copy) so the sampled values are validated too
+    return type(base).model_validate({**base.model_dump(), **upd})
+
+
+def _sampled_fields(family: str, ranges: SamplingRanges, draw: Callable[[Range], float]) -> dict[str, object]:
+    """The load fields of ``family`` drawn from its ranges by ``draw``, in the fixed draw order."""
+    # the statement order below is the draw order: never change it (it fixes every dataset)
     upd: dict[str, object]
     if family == "bending":
         b = ranges.bending
-        upd = {"vx": _u(rng, b.vx), "vy": _u(rng, b.vy)}
+        upd = {"vx": draw(b.vx), "vy": draw(b.vy)}
     elif family == "twist_bend":
         t = ranges.twist_bend
-        upd = {"axis": (_u(rng, t.ax), _u(rng, t.ay), -1.0), "theta_deg": _u(rng, t.theta_deg)}
-        upd.update(vx=_u(rng, t.vx), vy=_u(rng, t.vy))
+        upd = {"axis": (draw(t.ax), draw(t.ay), -1.0), "theta_deg": draw(t.theta_deg)}
+        upd.update(vx=draw(t.vx), vy=draw(t.vy))
     elif family == "twist_elongate":
         e = ranges.twist_elongate
-        upd = {"axis": (_u(rng, e.ax), _u(rng, e.ay), -1.0), "theta_deg": _u(rng, e.theta_deg), "d": _u(rng, e.d)}
+        upd = {"axis": (draw(e.ax), draw(e.ay), -1.0), "theta_deg": draw(e.theta_deg), "d": draw(e.d)}
     elif family == "inflation":
-        upd = {"inflow_speed": _u(rng, ranges.inflation.inflow_speed)}
+        upd = {"inflow_speed": draw(ranges.inflation.inflow_speed)}
     else:  # pragma: no cover - for_family already refused it
         raise ConfigError(f"unknown family {family!r}")
-    # model_validate (not model_copy) so the sampled values are validated too
-    return type(base).model_validate({**base.model_dump(), **upd})
+    return upd

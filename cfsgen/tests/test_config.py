@@ -59,10 +59,105 @@ def test_builtin_scenes_are_valid_and_hash_stably():
 
     assert config_hash(arm()) == config_hash(arm())
     assert config_hash(arm()) != config_hash(actuator())
+    # pinned: stored shards, manifests and the rest-state cache are keyed by these
+    # digests, so a renamed field or a changed default marks every one of them stale.
+    # Change them only on purpose, together with the change that moves them.
+    assert config_hash(arm()) == "6f1845d44c8a7988"
+    assert config_hash(actuator()) == "10456b578c72f1d3"
     assert len(arm().readout_pairs()) == 24 and len(actuator().readout_pairs()) == 12
     assert arm().readout_pairs()[:6] == [(1, 1, 2), (1, 1, 3), (1, 1, 4), (1, 2, 3), (1, 2, 4), (1, 3, 4)]
     # the actuator's Ogden model is nearly incompressible, as SCENES.md asks
     assert actuator().material.poisson_ratio == pytest.approx(0.49)
+
+
+NAN, INF = float("nan"), float("inf")
+
+
+@pytest.mark.parametrize(
+    "scene, mutate, field",
+    [
+        (arm, lambda d: d["material"].update(E=INF), "material.svk.E"),
+        (arm, lambda d: d["material"].update(nu=NAN), "material.svk.nu"),
+        (arm, lambda d: d["material"].update(density=INF), "material.svk.density"),
+        (arm, lambda d: d["material"].update(eps_r=INF), "material.svk.eps_r"),
+        (arm, lambda d: d["geometry"]["body"].update(lo=[-0.05, -0.05, -INF]), "geometry.body.lo.2"),
+        (actuator, lambda d: d["material"].update(mu=[NAN]), "material.ogden.mu.0"),
+        (actuator, lambda d: d["material"].update(bulk=INF), "material.ogden.bulk"),
+    ],
+)
+def test_nan_and_inf_scene_values_are_refused(scene, mutate, field):
+    data = scene().model_dump(mode="python")
+    mutate(data)
+    with pytest.raises(ConfigError) as err:
+        validate_scene(data, "test")
+    assert field in str(err.value) and "finite" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "data, field",
+    [
+        ({"family": "bending", "vx": NAN}, "vx"),
+        ({"family": "bending", "vy": INF}, "vy"),
+        ({"family": "bending", "vx": "1e400"}, "vx"),  # overflows to inf
+        ({"family": "twist_bend", "theta_deg": NAN}, "theta_deg"),
+        ({"family": "twist_bend", "axis": (NAN, 0.0, 1.0)}, "axis.0"),
+        ({"family": "twist_elongate", "d": NAN}, "d"),
+        ({"family": "inflation", "inflow_speed": INF}, "inflow_speed"),
+    ],
+)
+def test_nan_and_inf_load_values_are_refused(data, field):
+    with pytest.raises(ConfigError) as err:
+        validate_load(data)
+    assert f"{field}: Input should be a finite number" in str(err.value)
+
+
+def test_nan_in_a_toml_file_is_refused(tmp_path: Path):
+    p = tmp_path / "nan.toml"
+    p.write_text('base = "arm"\n[material]\nmodel = "svk"\nE = nan\nnu = 0.3\n')
+    with pytest.raises(ConfigError, match="material.svk.E: Input should be a finite number"):
+        load_scene(p)
+
+
+@pytest.mark.parametrize("name", ["../x", "", ".", "..", "a/b", "arm x", "/abs"])
+def test_scene_name_must_be_a_plain_folder_name(name):
+    data = _arm_data()
+    data["name"] = name
+    with pytest.raises(ConfigError) as err:
+        validate_scene(data, "test")
+    assert "name" in str(err.value)
+
+
+def test_scene_name_plain_names_are_kept():
+    data = _arm_data()
+    data["name"] = "arm-v2.1_soft"
+    assert validate_scene(data, "test").name == "arm-v2.1_soft"
+
+
+@pytest.mark.parametrize(
+    "mutate, text",
+    [
+        (lambda d: d.update(layers=[]), "layers: the scene has electrodes but no layer"),
+        (lambda d: d.update(layers=[[1, 2, 3, 4], []]), "layers[1] has 0 electrode(s)"),
+        (lambda d: d.update(layers=[[1, 2, 3, 4], [5]]), "layers[1] has 1 electrode(s)"),
+        (lambda d: d["discretisation"].update(cells_xy=100000), "discretisation.cells_xy"),
+        (lambda d: d["discretisation"].update(cells_z=100000), "discretisation.cells_z"),
+    ],
+)
+def test_layers_must_give_readouts_and_cell_counts_are_bounded(mutate, text):
+    data = _arm_data()
+    mutate(data)
+    with pytest.raises(ConfigError) as err:
+        validate_scene(data, "test")
+    assert text in str(err.value)
+
+
+def test_inflation_needs_a_chamber(tmp_path: Path):
+    """A scene may list inflation only if it has a chamber to pressurise (else it failed after meshing)."""
+    p = tmp_path / "inflatable_arm.toml"
+    p.write_text('base = "arm"\nfamilies = ["bending", "inflation"]\n')
+    with pytest.raises(ConfigError, match="families: 'inflation' needs geometry.chamber"):
+        load_scene(p)
+    assert "inflation" in actuator().families and actuator().geometry.chamber is not None
 
 
 def test_selective_reduced_integration_flag(tmp_path: Path):
@@ -139,6 +234,12 @@ def test_cli_rejects_bad_config_before_work(tmp_path: Path, toml: str, field: st
         (("arm", "inflation"), "supports"),
         (("robot", "bending"), "unknown scene"),
         (("arm", "bending", "--set", "vx=fast"), "vx"),
+        (("arm", "bending", "--set", "vx=nan"), "vx: Input should be a finite number"),
+        (("arm", "bending", "--set", "vy=inf"), "vy: Input should be a finite number"),
+        (("arm", "twist_bend", "--set", "axis=nan,0,1"), "axis.0"),
+        # the FAMILY argument is checked against the scene; --set must not replace it
+        (("actuator", "inflation", "--set", "family=bending"), "family is the FAMILY argument"),
+        (("arm", "bending", "--set", "family=inflation"), "family is the FAMILY argument"),
     ],
 )
 def test_cli_rejects_bad_arguments(tmp_path: Path, args, text):
@@ -146,3 +247,36 @@ def test_cli_rejects_bad_arguments(tmp_path: Path, args, text):
     assert r.returncode == 2
     assert text in r.stderr
     assert not list(tmp_path.glob("*.nc"))
+
+
+def test_cli_scene_must_match_the_config(tmp_path: Path):
+    """cfs-sim SCENE --config FILE: SCENE must be the file's scene, built-in name or not."""
+    cfg = tmp_path / "arm-soft.toml"
+    cfg.write_text('base = "arm"\n[material]\nmodel = "svk"\nE = 2e6\nnu = 0.3\n')
+    r = _cfs_sim("actuator", "bending", "--config", str(cfg), "-q", cwd=tmp_path)
+    assert r.returncode == 2
+    assert "scene: 'actuator' does not match" in r.stderr and "'arm'" in r.stderr
+    assert not list(tmp_path.glob("*.nc"))
+
+
+def test_cli_refuses_capacitances_of_a_scene_without_readouts(tmp_path: Path):
+    """A mechanics-only scene (no electrodes, no layers) validates, but asking it for capacitances is refused."""
+    cfg = tmp_path / "bare.toml"
+    cfg.write_text('base = "arm"\nelectrodes = []\nlayers = []\n')
+    assert load_scene(cfg).readout_pairs() == []
+    r = _cfs_sim("arm", "bending", "--config", str(cfg), "-q", cwd=tmp_path)
+    assert r.returncode == 2 and "has no readouts" in r.stderr and "--mechanics-only" in r.stderr
+    assert not list(tmp_path.glob("*.nc"))
+
+
+@pytest.mark.parametrize("where", ["file", "under_file"])
+def test_cli_rejects_unwritable_vtk_before_work(tmp_path: Path, where: str):
+    """--vtk DIR is probed like --out, before the episode runs (it failed after it)."""
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    vtk = f if where == "file" else f / "vtk"
+    out = tmp_path / "never.nc"
+    r = _cfs_sim("arm", "bending", "--frames", "1", "--out", str(out), "--vtk", str(vtk), "-q", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert "--vtk" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists() and f.read_text() == "x"

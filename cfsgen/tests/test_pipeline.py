@@ -34,6 +34,54 @@ from cfsgen.pipeline.sampling import SamplingRanges, episode_rng, load_ranges, s
 
 
 # ---------------------------------------------------------------- sampling
+def test_sampled_values_are_pinned():
+    """Every stored dataset depends on the draw order of sample_load: pin one draw per family."""
+    b = sample_load("bending", 0, 0)
+    assert (b.vx, b.vy) == pytest.approx((0.5210541244917071, 3.4834650958133677), rel=1e-12)
+    t = sample_load("twist_bend", 0, 0)
+    assert (*t.axis, t.theta_deg, t.vx, t.vy) == pytest.approx(
+        (0.17812661160571847, -0.03529623030035195, -1.0, 2.297961669424252, 1.1369415995620695, -2.175074838524684), rel=1e-12)
+    e = sample_load("twist_elongate", 0, 0)
+    assert (*e.axis, e.theta_deg, e.d) == pytest.approx(
+        (-0.04693951219739678, -0.07976488477152949, -1.0, 2.6629047670778556, 0.002878819647640512), rel=1e-12)
+    assert sample_load("inflation", 0, 0).inflow_speed == pytest.approx(0.4861607296949999, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "toml, text",
+    [
+        ("[bending]\nvx = [nan, 1.0]\n", "bending.vx.0: Input should be a finite number"),
+        ("[bending]\nvx = [-inf, inf]\n", "bending.vx.0: Input should be a finite number"),
+        ("[twist_bend]\ntheta_deg = [0.0, nan]\n", "twist_bend.theta_deg.1: Input should be a finite number"),
+        ("[twist_elongate]\nd = [1e-3, inf]\n", "twist_elongate.d.1: Input should be a finite number"),
+        ("[bending]\nvx = [-1.7e308, 1.7e308]\n", "vx: the range"),  # its width overflows numpy's draw
+        ("[inflation]\ninflow_speed = [-1.0, 1.0]\n", "inflow_speed: lower bound -1.0 must be > 0"),
+        ("[inflation]\ninflow_speed = [0.0, 1.0]\n", "inflow_speed: lower bound 0.0 must be > 0"),
+    ],
+)
+def test_bad_ranges_are_refused_naming_the_field(tmp_path, toml, text):
+    from cfsgen.config import ConfigError
+
+    p = tmp_path / "r.toml"
+    p.write_text(toml)
+    with pytest.raises(ConfigError) as err:
+        load_ranges(p)
+    assert text in str(err.value)
+
+
+def test_ranges_are_checked_against_the_family_fields():
+    """A range reaching outside a load field's constraint is refused before any episode is drawn."""
+    from cfsgen.config import ConfigError, Inflation
+
+    SamplingRanges().check("bending")  # the defaults are fine for every family
+    SamplingRanges().check("inflation", Inflation(frames=3))
+    # model_construct skips InflationRanges' own check, as a range from elsewhere might
+    bad = SamplingRanges.model_construct(inflation=SamplingRanges().inflation.model_construct(inflow_speed=(-1.0, 1.0)))
+    with pytest.raises(ConfigError) as err:
+        bad.check("inflation")
+    assert "inflation: at the lower bounds" in str(err.value) and "inflow_speed" in str(err.value)
+
+
 def test_episode_parameters_depend_only_on_seed_family_index():
     a = [sample_load("bending", 7, i) for i in range(10)]
     b = [sample_load("bending", 7, i) for i in reversed(range(30))][::-1][:10]
@@ -290,6 +338,38 @@ def test_store_splits_paper_sizes(tmp_path):
     assert (read_merged(ob2).split_classify.values == b2.split_classify.values).all()
     with pytest.raises(MergeError, match="expected a bending"):
         store_splits(pt, pb, tmp_path / "x")
+
+
+@pytest.mark.parametrize("fail_at", [1, 2])
+def test_store_splits_failure_leaves_both_earlier_files(tmp_path, monkeypatch, fail_at):
+    """The two files share one split_classify draw: a failed write of either keeps both earlier ones."""
+    def minimal(i, fam):
+        d = fake_episode(i, family=fam)[["tip_force", "calibrated", "capacitance", "capacitance_rest"]]
+        d.attrs = {k: fake_episode(i, family=fam).attrs[k] for k in ("scene", "family", "config_hash", "episode")}
+        return d
+
+    pb = write_merged(merge_episodes([minimal(i, "bending") for i in range(10)]), tmp_path / "b.nc")
+    pt = write_merged(merge_episodes([minimal(i, "twist_bend") for i in range(8)]), tmp_path / "t.nc")
+    out = tmp_path / "splits"
+    ob, ot = store_splits(pb, pt, out, seed=0)
+    before = {p.name: p.read_bytes() for p in (ob, ot)}
+
+    calls = []
+    real = xr.Dataset.to_netcdf
+
+    def flaky(self, *a, **k):
+        calls.append(a[0])
+        if len(calls) == fail_at:
+            Path(a[0]).write_bytes(b"half")  # a partial temporary file, then a crash
+            raise OSError("disk full")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", flaky)
+    with pytest.raises(OSError, match="disk full"):
+        store_splits(pb, pt, out, seed=1)  # another draw: both files would change
+    assert len(calls) == fail_at
+    assert {p.name: p.read_bytes() for p in (ob, ot)} == before
+    assert sorted(p.name for p in out.iterdir()) == ["bending.nc", "twist_bend.nc"]  # no temporaries left
 
 
 def test_episode_key_follows_the_electrostatics_level():

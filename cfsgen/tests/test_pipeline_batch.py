@@ -199,6 +199,16 @@ def test_bad_batch_config():
             config(Path(os.devnull), **kw)
 
 
+def test_batch_config_checks_its_ranges_against_the_family():
+    """Ranges whose draws would be invalid loads are refused when the batch is made, not mid-run."""
+    from cfsgen.config import ConfigError
+    from cfsgen.pipeline.sampling import BendingRanges, SamplingRanges
+
+    bad = SamplingRanges.model_construct(bending=BendingRanges.model_construct(vx=(float("nan"), 1.0)))
+    with pytest.raises(ConfigError, match="bending: at the lower bounds the load is invalid .*vx"):
+        config(Path(os.devnull), ranges=bad)
+
+
 def test_throughput_benchmark_smoke(reference, tmp_path, capsys):
     from cfsgen.bench.throughput import main
 

@@ -51,6 +51,18 @@ def _bad_value_config(tmp: Path) -> Path:
     return p
 
 
+def _ranges(tmp: Path, text: str) -> Path:
+    p = tmp / "ranges.toml"
+    p.write_text(text)
+    return p
+
+
+def _inflatable_arm(tmp: Path) -> Path:
+    p = tmp / "inflatable.toml"
+    p.write_text('base = "arm"\nfamilies = ["bending", "inflation"]\n')
+    return p
+
+
 def _file_as_folder(tmp: Path) -> Path:
     f = tmp / "a_file"
     f.write_text("x")
@@ -69,6 +81,12 @@ BAD = [
     (lambda t: ["--episodes", "2", "--config", str(_bad_config(t))], "not valid TOML"),
     (lambda t: ["--episodes", "2", "--config", str(_bad_value_config(t))], "material.svk.E"),
     (lambda t: ["--episodes", "2", "--config", str(t / "missing.toml")], "is not a file"),
+    (lambda t: ["--episodes", "2", "--family", "inflation", "--config", str(_inflatable_arm(t))],
+     "families: 'inflation' needs geometry.chamber"),
+    (lambda t: ["--episodes", "2", "--scene", "actuator", "--family", "inflation",
+                "--ranges", str(_ranges(t, "[inflation]\ninflow_speed = [-1.0, 1.0]\n"))], "inflow_speed: lower bound"),
+    (lambda t: ["--episodes", "2", "--ranges", str(_ranges(t, "[bending]\nvx = [-inf, inf]\n"))],
+     "bending.vx.0: Input should be a finite number"),
     (lambda t: ["--episodes", "2", "--out", str(_file_as_folder(t))], "cannot write"),
     (lambda t: ["--episodes", "2", "--out", "/proc/cfsgen-out"], "cannot write"),
     (lambda t: ["--episodes", "2", "--scheduler", "tcp://127.0.0.1:9"], "cannot reach a Dask scheduler"),

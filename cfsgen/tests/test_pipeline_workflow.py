@@ -44,6 +44,60 @@ def test_config_presets_and_validation(tmp_path):
     assert workflow.load_config(str(p)).bending_episodes == 5
 
 
+@pytest.mark.parametrize(
+    "sets, text",
+    [
+        (["scene=octopus"], "scene: unknown scene 'octopus'"),
+        (["scene_config=nope.toml"], "scene_config: config file nope.toml does not exist"),
+        (["scene=actuator"], "scene: scene 'actuator' has no bending or twist_bend episodes"),
+        # the classifier reads frames 15..40: training on 10 frames failed after the whole simulation
+        (["frames=10", "capacitance=true", "train=true"], "frames: 10 is below 15"),
+        (["ranges={bending = {vx = [nan, 1.0]}}"], "finite"),
+        (["seed=nan"], "seed"),
+    ],
+)
+def test_bad_config_refused_before_any_task(tmp_path, sets, text):
+    """load_config loads the scene and checks it against the workflow: a bad one fails here, not in a task."""
+    with pytest.raises(SystemExit) as err:
+        workflow.load_config("ci", [f"out={tmp_path}/d", f"runs={tmp_path}/r", *sets])
+    assert text in str(err.value)
+    assert not (tmp_path / "d").exists() and not (tmp_path / "r").exists()
+
+
+def test_cli_bad_config_exits_2_naming_the_field(tmp_path, capsys):
+    assert workflow.main(["--config", "ci", "--set", f"out={tmp_path}/d", "--set", "scene=octopus"]) == 2
+    assert "scene: unknown scene 'octopus'" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+
+
+def test_short_episodes_are_fine_without_training(tmp_path):
+    cfg = workflow.load_config("ci", ["frames=10", "train=false"])
+    assert cfg.frames == 10 and not cfg.trains()
+
+
+def test_data_folder_follows_the_loaded_scene_name(tmp_path):
+    """Targets and file_deps live where the batches write: OUT/<the scene's name>, not OUT/<scene field>."""
+    p = tmp_path / "arm2.toml"
+    p.write_text('base = "arm"\nname = "arm2"\n')
+    cfg = workflow.load_config("ci", [f"out={tmp_path}/d", f"runs={tmp_path}/r", f"scene_config={p}"])
+    assert cfg.root == tmp_path / "d" / "arm2"
+    for fam in workflow.FAMILIES:
+        assert workflow.batch_config(cfg, fam).folder == cfg.root / fam
+    targets = {t for name, rule in workflow.tasks(cfg).items() if name == "task_merge" for d in rule() for t in d["targets"]}
+    assert targets == {str(cfg.root / f"{f}.nc") for f in workflow.FAMILIES}
+
+
+@pytest.mark.parametrize("preset, es_level", [("paper-fast", "fast"), ("paper-lean", "lean")])
+def test_earlier_default_presets_run_mechanics_level_0(monkeypatch, preset, es_level):
+    """paper-fast and paper-lean reproduce the README's earlier-defaults results, which are mechanics level 0."""
+    monkeypatch.chdir(REPO)  # their scene_config paths are relative to the checkout
+    cfg = workflow.load_config(preset)
+    assert cfg.level == 0
+    scene = workflow.batch_config(cfg, "bending").scene
+    assert scene.discretisation.level == 0 and scene.discretisation.electrostatics_level == es_level
+    assert workflow.load_config("paper").level is None  # the current default, the arm's level 1
+
+
 def test_dry_run_then_run_then_up_to_date(tmp_path):
     cfg = small(tmp_path)
     before = stale(cfg)

@@ -60,3 +60,59 @@ def test_noise_study(files, tmp_path) -> None:
     assert "| noise std (fF)" in text
     rows = json.loads((out / "noise_study.json").read_text())["levels"]
     assert [r["noise_std_fF"] for r in rows] == [0.0, 5.0]
+
+
+def _bad(args: list[str], option: str) -> str:
+    """Exit code 2 (a usage error), a message naming ``option``, no traceback."""
+    result = runner.invoke(train_app, args)
+    assert result.exit_code == 2, result.output + repr(result.exception)
+    assert option in result.output and "Traceback" not in result.output
+    return result.output
+
+
+@pytest.mark.parametrize(
+    "extra, option",
+    [
+        (["--noise-fF", "-1"], "--noise-fF"),
+        (["--noise-fF", "nan"], "--noise-fF"),
+        (["--offset-spread-fF", "-2"], "--offset-spread-fF"),
+        (["--epochs", "0"], "--epochs"),
+        (["--lr", "0"], "--lr"),
+        (["--lr", "inf"], "--lr"),
+    ],
+)
+def test_force_refuses_bad_options_before_any_work(files, tmp_path, extra, option) -> None:
+    b, _ = files
+    out = tmp_path / "force"
+    _bad(["force", str(b), "--out", str(out), "-q", *extra], option)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "extra, option",
+    [(["--levels", "0,-1"], "--levels"), (["--levels", "a"], "--levels"), (["--levels", ","], "--levels"),
+     (["--epochs", "0"], "--epochs")],
+)
+def test_noise_study_refuses_bad_options_before_any_work(files, tmp_path, extra, option) -> None:
+    b, t = files
+    out = tmp_path / "study"
+    _bad(["noise-study", str(b), str(t), "--out", str(out), "-q", *extra], option)
+    assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def force_run(files, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "force"
+    _ok(["force", str(files[0]), "--out", str(out), "--epochs", "1", "-q", "--no-figures"])
+    return out
+
+
+@pytest.mark.parametrize(
+    "extra, option",
+    [(["--split", "foo"], "--split"), (["--noise-fF", "-1"], "--noise-fF"), (["--offset-fF", "nan"], "--offset-fF")],
+)
+def test_evaluate_refuses_bad_options_before_any_work(files, force_run, tmp_path, extra, option) -> None:
+    b, _ = files
+    out = tmp_path / "eval"
+    _bad(["evaluate", str(force_run), str(b), "--out", str(out), "-q", *extra], option)
+    assert not out.exists()

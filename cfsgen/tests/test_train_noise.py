@@ -72,3 +72,32 @@ def test_noise_study_degrades_metrics(tmp_path) -> None:
     assert rows[0]["force_mae_clean_model"] == rows[0]["force_mae_trained_noisy"]
     assert (tmp_path / "noise_study.json").is_file() and (tmp_path / "force_20fF" / "model.pt").is_file()
     assert noise_table(rows).count("\n") == 3
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("std_fF", float("nan")), ("std_fF", float("inf")), ("offset_fF", float("nan")), ("offset_spread_fF", float("inf")),
+     ("std_fF", -1.0)],
+)
+def test_bad_noise_values_are_refused_naming_the_field(field, value) -> None:
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError) as err:
+        MeasurementNoise.model_validate({field: value})
+    assert err.value.errors()[0]["loc"] == (field,)
+
+
+def test_noise_study_refuses_a_bad_level_before_any_training(tmp_path, monkeypatch) -> None:
+    """A negative level later in the list fails at once, not after the earlier levels trained."""
+    from pydantic import ValidationError
+
+    import cfsgen.train.run as run
+
+    def no_training(*a, **k):  # pragma: no cover - must not be reached
+        raise AssertionError("trained before the levels were checked")
+
+    monkeypatch.setattr(run, "train_task", no_training)
+    b, t = make_pair(6, 6)
+    with pytest.raises(ValidationError, match="std_fF"):
+        noise_study(b, t, levels_fF=(0.0, -1.0), out=tmp_path / "study")
+    assert not (tmp_path / "study").exists()

@@ -33,14 +33,51 @@ def _setup_logging(quiet: bool) -> None:
     logging.basicConfig(level=logging.WARNING if quiet else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
 
 
-def _noise(std: float, offset: float, spread: float, reference: str, seed: int):
+#: the option that sets each config field (for messages that name the option)
+_NOISE_OPTIONS = {"std_fF": "--noise-fF", "offset_fF": "--offset-fF", "offset_spread_fF": "--offset-spread-fF",
+                  "reference": "--reference", "seed": "--noise-seed"}
+_TRAIN_OPTIONS = {"epochs": "--epochs", "lr": "--lr", "seed": "--seed", "split_seed": "--split-seed"}
+
+
+def _bad_parameter(err, options: dict[str, str]) -> typer.BadParameter:
+    """A pydantic ValidationError as a usage error (exit code 2) naming the option of the first bad field."""
+    first = err.errors()[0]
+    loc = [str(p) for p in first["loc"]]
+    if loc and loc[0] == "noise" and len(loc) > 1:
+        options, loc = _NOISE_OPTIONS, loc[1:]
+    field = ".".join(loc)
+    if loc and loc[0] in options:
+        return typer.BadParameter(first["msg"], param_hint=options[loc[0]])
+    return typer.BadParameter(f"{field}: {first['msg']}" if field else first["msg"])
+
+
+def _validated_noise(data: dict):
+    from pydantic import ValidationError
+
     from cfsgen.train.noise import MeasurementNoise
 
+    try:
+        return MeasurementNoise.model_validate(data)
+    except ValidationError as err:
+        raise _bad_parameter(err, _NOISE_OPTIONS) from None
+
+
+def _noise(std: float, offset: float, spread: float, reference: str, seed: int):
     if reference not in ("measured", "model"):
         raise typer.BadParameter(f"--reference must be 'measured' or 'model', got {reference!r}")
-    return MeasurementNoise.model_validate(
-        dict(std_fF=std, offset_fF=offset, offset_spread_fF=spread, reference=reference, seed=seed)
-    )
+    return _validated_noise(dict(std_fF=std, offset_fF=offset, offset_spread_fF=spread, reference=reference, seed=seed))
+
+
+def _config(task: str, update: dict):
+    """The task's training config with ``update`` applied; a bad value is a usage error naming its option."""
+    from pydantic import ValidationError
+
+    from cfsgen.train.config import classify_config, force_config
+
+    try:
+        return (force_config if task == "force" else classify_config)(**{k: v for k, v in update.items() if v is not None})
+    except ValidationError as err:
+        raise _bad_parameter(err, _TRAIN_OPTIONS) from None
 
 
 def _progress(quiet: bool):
@@ -65,10 +102,9 @@ def _report(metrics: dict) -> None:
 
 
 def _train(task: str, data: list[Path], out: Path, update: dict, quiet: bool, figures: bool) -> None:
-    from cfsgen.train.config import classify_config, force_config
+    cfg = _config(task, update)  # before any data is read or anything written
     from cfsgen.train.run import save_run, train_task
 
-    cfg = (force_config if task == "force" else classify_config)(**{k: v for k, v in update.items() if v is not None})
     hooks = _progress(quiet)(task, cfg.epochs)
     run = train_task(data, cfg, on_epoch=hooks)
     for h in hooks:
@@ -131,7 +167,7 @@ def evaluate(
     model: Annotated[Path, typer.Argument(help="Run directory written by force/classify.", exists=True, file_okay=False)],
     data: Annotated[list[Path], typer.Argument(help="Merged dataset(s): bending [twist_bend].", exists=True, dir_okay=False)],
     out: Annotated[Optional[Path], typer.Option(help="Output directory (default MODEL/evaluation).")] = None,
-    split: Annotated[str, typer.Option(help="Split to evaluate.")] = "test",
+    split: Annotated[str, typer.Option(help="Split to evaluate: train | val | test.")] = "test",
     noise_ff: Annotated[Optional[float], typer.Option("--noise-fF", help="Evaluate under this noise std (fF) instead of the run's.")] = None,
     offset_ff: Annotated[Optional[float], typer.Option("--offset-fF", help="Parasitic offset (fF) instead of the run's.")] = None,
     quiet: _Quiet = False,
@@ -139,13 +175,16 @@ def evaluate(
 ) -> None:
     """Re-evaluate a saved model; with the run's data this reproduces its metrics and figures."""
     _setup_logging(quiet)
+    if split not in ("train", "val", "test"):
+        raise typer.BadParameter(f"expected train, val or test, got {split!r}", param_hint="--split")
     from cfsgen.train.run import evaluate_run, load_run, same_metrics
 
     cfg, _, _, stored = load_run(model)
     noise = None
     if noise_ff is not None or offset_ff is not None:
         update = {k: v for k, v in (("std_fF", noise_ff), ("offset_fF", offset_ff)) if v is not None}
-        noise = cfg.noise.model_copy(update=update)
+        # model_validate, not model_copy: the new values are validated (std >= 0, finite)
+        noise = _validated_noise({**cfg.noise.model_dump(), **update})
     out = out or model / "evaluation"
     metrics, _ = evaluate_run(model, data, out=out, noise=noise, split=split, make_figures=figures)
     _report({"task": cfg.task, "test": metrics})
@@ -171,13 +210,27 @@ def noise_study_cmd(
 ) -> None:
     """Force MAE and classification accuracy for several noise levels (table printed and saved as JSON)."""
     _setup_logging(quiet)
+    try:
+        levels_fF = [float(v) for v in levels.split(",") if v.strip()]
+    except ValueError:
+        raise typer.BadParameter(f"expected comma-separated numbers (fF), got {levels!r}", param_hint="--levels") from None
+    if not levels_fF:
+        raise typer.BadParameter("no noise level given", param_hint="--levels")
+    base_noise = _noise(0.0, offset_ff, offset_spread_ff, reference, noise_seed)
+    for level in levels_fF:  # every level, before the first training
+        try:
+            _validated_noise({**base_noise.model_dump(), "std_fF": level})
+        except typer.BadParameter as err:
+            raise typer.BadParameter(f"{level:g}: {err.message}", param_hint="--levels") from None
+    update = {"seed": seed, **({"epochs": epochs} if epochs is not None else {})}
+    for task in ("force", "classify"):
+        _config(task, update)
     from cfsgen.train.run import noise_study, noise_table
 
-    update = {"seed": seed, **({"epochs": epochs} if epochs is not None else {})}
     rows = noise_study(
         data_bending, data_twist,
-        levels_fF=[float(v) for v in levels.split(",") if v.strip()],
-        base_noise=_noise(0.0, offset_ff, offset_spread_ff, reference, noise_seed),
+        levels_fF=levels_fF,
+        base_noise=base_noise,
         out=out, force_update=update, classify_update=update, progress=_progress(quiet),
     )
     typer.echo(noise_table(rows))

@@ -57,7 +57,7 @@ class TrainConfig(BaseModel):
         count, so it is part of the configuration.
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     task: Literal["force", "classify"]
     hidden: int = Field(default=128, gt=0)

@@ -56,7 +56,8 @@ class MeasurementNoise(BaseModel):
         Seed of all draws.
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # allow_inf_nan=False: a NaN or infinite noise parameter is refused naming the field
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     std_fF: float = Field(default=0.0, ge=0.0)
     offset_fF: float = 0.0

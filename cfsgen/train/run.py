@@ -280,6 +280,8 @@ def evaluate_run(
     different measurement noise; ``split`` another split.  Metrics, predictions
     and figures go to ``out`` if given.
     """
+    if split not in ("train", "val", "test"):
+        raise ValueError(f"split: expected train, val or test, got {split!r}")
     cfg, model, norm, _ = load_run(model_dir)
     if noise is not None:
         cfg = cfg.model_copy(update={"noise": noise})
@@ -337,12 +339,15 @@ def noise_study(
     list of dict
         One row per level.
     """
+    # every level validated (std_fF >= 0, finite) before the first training, not after some
+    noises = [MeasurementNoise.model_validate({**base_noise.model_dump(), "std_fF": float(level)}) for level in levels_fF]
+    if not noises:
+        raise ValueError("levels_fF: no noise level given")
     ds_b, _ = as_dataset(bending)
     ds_t, _ = as_dataset(twist_bend)
     rows: list[dict] = []
     clean: dict[str, TrainedRun] = {}
-    for level in levels_fF:
-        noise = base_noise.model_copy(update={"std_fF": float(level)})
+    for level, noise in zip(levels_fF, noises):
         row: dict = {"noise_std_fF": float(level), "offset_fF": noise.offset_fF, "offset_spread_fF": noise.offset_spread_fF}
         for task, make, data in (
             ("force", force_config, [ds_b]),
