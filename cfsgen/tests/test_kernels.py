@@ -158,3 +158,67 @@ def test_pressure_kernel_matches_twin_and_finite_difference(rng):
         gp = pressure_forces(x + dx, *args, False)[0][f0]
         gm = pressure_forces(x - dx, *args, False)[0][f0]
         np.testing.assert_allclose((gp - gm) / (2 * h), H[f0][:, j], rtol=0, atol=1e-6 * np.abs(H[f0]).max())
+
+
+# ------------------------------------------------------------ energy positivity
+def _strain_set(rng):
+    """Non-rigid deformation gradients: rotated stretches (up to +-50 %), shears, dilatations."""
+    from cfsgen.tests.test_ogden import F_SET, _rotation
+
+    out = [F for F in F_SET if np.abs(F.T @ F - np.eye(3)).max() > 1e-6]
+    for _ in range(20):
+        R, Q = _rotation(rng), _rotation(rng)
+        out.append(R @ Q @ np.diag(rng.uniform(0.5, 1.5, 3)) @ Q.T)
+    out += [np.eye(3) + np.array([[0, g, 0], [0, 0, 0], [0, 0, 0]]) for g in (1e-3, 0.5, 2.0)]  # simple shear
+    out += [s * np.eye(3) for s in (0.8, 1.001, 1.3)]
+    return out
+
+
+@pytest.mark.parametrize("name", list(MATERIALS))
+def test_energy_positive_away_from_rigid_motions(name):
+    """W(F) > 0 for every non-rigid F, W(R) = 0 for rotations (to round-off).
+
+    Positivity is checked against the small-strain scale: W >= 0.05 of
+    mu |E|^2 (SVK: W >= mu |E|^2 exactly).  Measured minimum ratio over this
+    set: 1.00 SVK, 0.21 neo-Hookean, 0.34 Ogden (at 50 % compression).  The
+    smallest strain in the set (the near-identity members of F_SET, |E| ~ 1e-6)
+    gives W ~ 3e-12 mu, still 1000x above the round-off of W (~1e-15 mu at
+    bulk / mu ~ 25), so a law with a spurious zero-energy mode (a missing
+    shear or bulk term) fails."""
+    law, law_np, params = material_law(MATERIALS[name])
+    mat = MATERIALS[name]
+    mu = mat.shear_modulus if hasattr(mat, "shear_modulus") else mat.E / (2 * (1 + mat.nu))
+    rng = np.random.default_rng(11)
+    Fs = np.array(_strain_set(rng))
+    W, _, _ = law_np(Fs, params)
+    E = 0.5 * (np.swapaxes(Fs, 1, 2) @ Fs - np.eye(3))
+    quad = mu * np.einsum("nij,nij->n", E, E)
+    ratio = W / quad
+    assert np.all(W > 0.0), W
+    assert ratio.min() >= 0.05, ratio.min()
+    Rs = np.array([rotation(rng.standard_normal(3), a) for a in (1e-3, 0.7, 2.0, np.pi)])
+    Wr, Sr, _ = law_np(Rs, params)
+    assert np.abs(Wr).max() <= 1e-12 * mu
+    assert np.abs(Sr).max() <= 1e-12 * mu
+
+
+@pytest.mark.parametrize("name", list(MATERIALS))
+def test_element_forces_carry_no_moment(field, rng, name):
+    """Sum_a x_a x f_a = 0 per cell at any deformed state: the moment balance of
+    the internal forces, which holds iff the Cauchy stress F S F^T / J is
+    symmetric (S symmetric, and f paired with the current positions x = X + u).
+
+    At u of ~2 % of the cell the forces are ~1e-2 of |Ke| h; round-off in the
+    sum is ~1e-16 of |x||f|.  Bound 1e-10 of sum |x||f| per cell; a moment
+    arm taken at X instead of x would leave ~|u| |f| (~1e-2 of that)."""
+    law, _, params = material_law(MATERIALS[name])
+    u = _random_u(field, rng)
+    re, _, _, _ = element_forces(u, field.conn, field.dNdX, field.w, law, params, False)
+    x = (field.X + u.reshape(-1, 3))[field.conn]  # (nel, 27, 3)
+    f = re.reshape(-1, 27, 3)
+    M = np.cross(x, f).sum(axis=1)
+    scale = (np.linalg.norm(x, axis=2) * np.linalg.norm(f, axis=2)).sum(axis=1)
+    assert np.all(np.linalg.norm(M, axis=1) <= 1e-10 * scale)
+    # and the reference positions do not balance it (the check sees the moment arm)
+    M0 = np.cross(field.X[field.conn], f).sum(axis=1)
+    assert np.linalg.norm(M0, axis=1).max() > 1e-6 * scale.max()

@@ -27,21 +27,29 @@ def _static(mech: Mechanics, load: LoadState):
 
 
 def test_timoshenko_tip_deflection():
-    """Small tip load: F L^3 / (3 E I) + F L / (kappa G A), kappa = 5/6, within 1 %.
+    """Small tip load: F L^3 / (3 E I) + F L / (kappa G A), kappa = 5/6, within 0.1 %.
 
     0.01 N deflects the tip by ~0.1 mm (1e-4 L), deep in the linear regime.
-    The remaining differences to beam theory are the clamp restraining the
-    section's Poisson contraction and kappa's value for a square (Cowper's
-    10 (1 + nu) / (12 + 11 nu) = 0.8348 vs 5/6): both ~1e-4 here, as the
-    level-1 mesh shows (measured: -0.013 %); 1 % leaves room for neither
-    to be mistaken for discretisation error.
+    The shear term F L / (kappa G A) is 0.61 % of the deflection of this 10:1
+    bar, so the bound must be well below that to see it.  Measured deviation
+    from Timoshenko (level 0 / 1 / 2 / 3 / 4): -0.129 / -0.035 / -0.013 /
+    -0.0060 / -0.0046 %.  So at level 1 (the test's mesh) the discretisation
+    error is ~-0.031 % and the model error (clamp restraining the Poisson
+    contraction, Cowper's kappa 0.8348 vs 5/6, i.e. 1e-5) is ~-0.004 %.  The
+    bound 0.1 % is 3x the measured -0.035 %, and 6x below the shear term: an
+    Euler-Bernoulli answer (here -0.61 %) fails it.
     """
     mech = Mechanics(arm_at(1))
     F = 0.01
     rec, _ = _static(mech, LoadState(dead_force=np.array([F, 0.0, 0.0])))
     I = A_SIDE**4 / 12
-    expected = F * L**3 / (3 * E * I) + F * L / (5 / 6 * G * A_SIDE**2)
-    assert rec.tip_displacement[0] == pytest.approx(expected, rel=0.01)
+    bending = F * L**3 / (3 * E * I)
+    shear = F * L / (5 / 6 * G * A_SIDE**2)
+    expected = bending + shear
+    d = rec.tip_displacement[0]
+    assert d == pytest.approx(expected, rel=1e-3)
+    # the shear flexibility is there: closer to Timoshenko than to Euler-Bernoulli
+    assert abs(d - expected) < 0.25 * abs(d - bending)
     assert abs(rec.tip_displacement[1]) < 1e-9 * expected
 
 
@@ -74,7 +82,13 @@ def test_svk_uniaxial_force_stretch_to_30_percent():
     lateral strains free (E22 = E33 = -nu E11); the plate force is
     P11 A0 = A0 lambda E (lambda^2 - 1) / 2, independent of nu.  The clamp and
     plate restrain the lateral contraction near the ends (nu = 0.022, so
-    weakly): measured 5e-5 relative, well inside the 0.5 % required.
+    weakly).  Measured over the 10 frames: +4.1e-5 .. +5.5e-5 at level 0,
+    +4.0e-5 .. +5.4e-5 at level 1, so the discretisation error is ~2e-6 (a
+    homogeneous stretch is reproduced exactly away from the ends) and the rest
+    is the end restraint: it acts over about one section width at each end
+    (2a of the bar's 10a) and stiffens there by O(nu^2) ~ 5e-4, ~1e-4 overall.
+    Bound 5e-4: 5x that estimate, 9x the measured value; and the restraint
+    can only stiffen (positive error).
     """
     mech = Mechanics(arm_at(0))
     errors = []
@@ -85,7 +99,8 @@ def test_svk_uniaxial_force_stretch_to_30_percent():
         closed = A_SIDE**2 * lam * E * (lam**2 - 1) / 2
         errors.append(-rec.plate_force[2] / closed - 1)
     assert len(errors) == 10
-    assert np.max(np.abs(errors)) < 0.005
+    assert np.max(np.abs(errors)) < 5e-4, errors
+    assert np.min(errors) > 0.0, errors
 
 
 def _block_scene(cells: int) -> Scene:
@@ -241,3 +256,196 @@ def test_substepping_rescues_a_large_step():
     # same equilibrium as the paper-rate episode reaching the same force in 40 frames
     ref = list(Mechanics(arm_at(0)).episode(Bending(vx=0.0, vy=-4.0, frames=40)))[-1]
     np.testing.assert_allclose(recs[-1].tip_displacement, ref.tip_displacement, atol=1e-7)
+
+
+def test_plate_and_clamp_moments_balance():
+    """Moment balance of the whole bar (twist + stretch): the clamp's moment about
+    the origin plus the plate's (recorded about the plate centroid, moved to the
+    origin) vanish.  Newton leaves free-node forces of <= 1e-9 of the load; bound
+    1e-6 of |M_plate| + L |F_plate| (measured 8e-12 .. 1.2e-10 over the three
+    frames).  The plate moment taken about the origin instead of the plate
+    centroid (its lever dropped) misses by 2.7e-3 .. 3.2e-3 of that scale."""
+    mech = Mechanics(arm_at(0))
+    recs = list(mech.episode(TwistElongate(frames=3)))
+    for r in recs[1:]:
+        re, _, _, _ = mech.internal_forces(r.u, False)
+        f = np.zeros(mech.n_dofs)
+        np.add.at(f, mech._edofs.ravel(), re.ravel())
+        x = mech.field.X + r.u.reshape(-1, 3)
+        cn, tn = mech.clamp_nodes, mech.tip_nodes
+        M_clamp = np.cross(x[cn], f.reshape(-1, 3)[cn]).sum(axis=0)
+        xc = mech.tip_weights @ x[tn]
+        M_plate = r.plate_moment + np.cross(xc, r.plate_force)
+        scale = np.linalg.norm(r.plate_moment) + L * np.linalg.norm(r.plate_force)
+        assert np.linalg.norm(M_clamp + M_plate) <= 1e-6 * scale, (M_clamp, M_plate)
+        assert np.linalg.norm(r.plate_moment) > 1e-3 * scale  # the twist does load the plate
+
+
+# ----------------------------------------------- assembled tangent and Newton
+@pytest.fixture(scope="module")
+def actuator_mech():
+    from cfsgen.scenes import actuator
+
+    return Mechanics(actuator().model_copy(update={"discretisation": Discretisation(level=0)}))
+
+
+def _fd_tangent_error(evaluate, q, d, h):
+    """|A^-1 (FD of r along d) - d| / |d| with the evaluator's own tangent solve A^-1."""
+    e = evaluate(q, True)
+    dr = (evaluate(q + h * d, False).r - evaluate(q - h * d, False).r) / (2 * h)
+    x = e.solve(dr)
+    return x, np.linalg.norm(x - d) / np.linalg.norm(d)
+
+
+def test_assembled_tangent_with_gas_law_and_follower_pressure(actuator_mech):
+    """The Newton tangent of Mechanics.evaluator (constraint reduction, K, the
+    follower load stiffness p H on the chamber cells and the gas-law rank-one
+    term gamma g g^T through Sherman-Morrison) against central differences of
+    the assembled residual, at a deformed state: one Newton step from rest
+    toward frame 10 of the default inflation (|u| up to 2.9 mm, p ~ 3 kPa).
+
+    The direction d has max |d| = max |q|; step h = 1e-5 (0.03 um).  The FD
+    truncation error is O(h^2) and measured: 5.4e-3 / 5.4e-5 / 5.4e-7 at
+    h = 1e-2 / 1e-3 / 1e-4 (pure h^2, no rounding floor yet), so ~5e-9 at
+    1e-5; measured 7.4e-9 (gas law) and 7.5e-9 (fixed pressure).  Bound 1e-6.
+    What each term contributes (the miss when it is left out, asserted > 1e-3
+    below): measured 4.2e-2 for the gas-law rank-one term, 5.1e-2 for the
+    follower stiffness p H, i.e. 4e4x the bound."""
+    from cfsgen.config import Inflation
+    from cfsgen.solvers.loads import load_program
+
+    mech = actuator_mech
+    gas = load_program(Inflation())(10.0)
+    cons = mech.constraints(gas.constraint_kind)
+    ev, diag = mech.evaluator(gas, cons)
+    e0 = ev(np.zeros(cons.n_red), True)
+    q = -e0.solve(e0.r)
+    ev(q, False)
+    p = diag["pressure"]
+    assert p > 1000.0 and diag["min_J"] > 0.5
+    rng = np.random.default_rng(5)
+    d = rng.standard_normal(cons.n_red)
+    d *= np.abs(q).max() / np.abs(d).max()
+    h = 1e-5
+    err_gas = _fd_tangent_error(ev, q, d, h)[1]
+    assert err_gas < 1e-6, err_gas
+    # the same state under the same pressure, held fixed: its own tangent
+    ev_p, _ = mech.evaluator(LoadState(pressure=p), cons)
+    err_p = _fd_tangent_error(ev_p, q, d, h)[1]
+    assert err_p < 1e-6, err_p
+    # non-vacuity: dropping the gas-law term (fixed-p residual, gas tangent) or the
+    # follower term (no-pressure residual, fixed-p tangent) misses d by >> the bound
+    def fd(f):
+        return (f(q + h * d, False).r - f(q - h * d, False).r) / (2 * h)
+
+    ev_0, _ = mech.evaluator(LoadState(), cons)
+    miss_gas = np.linalg.norm(ev(q, True).solve(fd(ev_p)) - d) / np.linalg.norm(d)
+    miss_follower = np.linalg.norm(ev_p(q, True).solve(fd(ev_0)) - d) / np.linalg.norm(d)
+    assert miss_gas > 1e-3 and miss_follower > 1e-3, (miss_gas, miss_follower)
+
+
+def test_assembled_tangent_with_rigid_plate():
+    """Same check for the rigid-plate constraint (plate_free: the tip nodes follow
+    c + (R - I)(X - Xc), c three extra unknowns loaded by the plate force), at
+    one Newton step from rest under a 0.5 rad twist about a tilted axis and
+    200 N of plate force (|u| up to 53 mm).  h = 1e-5: measured error 6.1e-6 /
+    6.1e-8 at h = 1e-4 / 1e-5 (h^2), plate unknowns 9.7e-8; bound 1e-6 overall
+    and on the three plate unknowns alone (a wrong plate row or column, e.g.
+    a missing sum over the tip nodes, is an O(1) error there)."""
+    mech = Mechanics(arm_at(0))
+    load = LoadState(plate_rotation=rotation((0.2, 0.1, 1.0), 0.5), plate_force=np.array([0.0, 0.0, -200.0]))
+    cons = mech.constraints(load.constraint_kind)
+    assert cons.kind == "plate_free"
+    ev, _ = mech.evaluator(load, cons)
+    e0 = ev(np.zeros(cons.n_red), True)
+    q = -e0.solve(e0.r)
+    rng = np.random.default_rng(0)
+    d = rng.standard_normal(cons.n_red) * np.abs(q).max()
+    x, err = _fd_tangent_error(ev, q, d, 1e-5)
+    pr = cons.plate_red
+    assert err < 1e-6, err
+    assert np.linalg.norm(x[pr] - d[pr]) / np.linalg.norm(d[pr]) < 1e-6
+
+
+def test_newton_converges_quadratically_near_the_solution(actuator_mech):
+    """Plain Newton steps (no line search) on frame 1 of the default inflation
+    (gas law: the tangent includes the rank-one term), from (1 + 0.1) q*.
+
+    Error e_k = |q_k - q*| / |q*|, q* converged to round-off.  Measured:
+    1e-1, 1.0e-3, 3.0e-6, 2.2e-12, i.e. e_{k+1} / e_k^2 = 0.10, 2.9, 0.24.
+    Asserted: e_{k+1} <= 10 e_k^2 wherever e_{k+1} is above the round-off floor
+    (~1e-13, bound 1e-10), and the floor reached in 3 steps.  A tangent wrong by
+    a relative delta converges linearly at ~delta: at e_k = 3e-6 that fails for
+    any delta > 3e-5.  Residual ratios |r_{k+1}| / |r_k| shrink too (measured
+    9e-2, 1.5e-4, then the floor)."""
+    from cfsgen.config import Inflation
+    from cfsgen.solvers.loads import load_program
+
+    mech = actuator_mech
+    gas = load_program(Inflation())(1.0)
+    cons = mech.constraints(gas.constraint_kind)
+    ev, _ = mech.evaluator(gas, cons)
+    q = np.zeros(cons.n_red)
+    for _ in range(6):
+        e = ev(q, True)
+        q = q - e.solve(e.r)
+    qs = q
+    assert np.linalg.norm(ev(qs, False).r) < 1e-10 * np.linalg.norm(ev(np.zeros_like(qs), False).r)
+    q = 1.1 * qs
+    errs, res = [], []
+    for _ in range(4):
+        e = ev(q, True)
+        errs.append(np.linalg.norm(q - qs) / np.linalg.norm(qs))
+        res.append(np.linalg.norm(e.r))
+        q = q - e.solve(e.r)
+    errs = np.array(errs)
+    for a, b in zip(errs[:-1], errs[1:]):
+        if b > 1e-10:
+            assert b <= 10 * a**2, errs
+    assert errs[3] < 1e-10, errs
+    assert res[2] / res[1] < 1e-2 * res[1] / res[0], res
+
+
+@pytest.mark.parametrize("material", ["svk", "neo_hookean", "ogden"])
+def test_stiffness_at_rest_positive_definite(material):
+    """K at rest (the assembled Newton matrix of the clamp constraint, as factorised)
+    is symmetric positive definite: Cholesky succeeds and its smallest eigenvalue
+    is > 1e-12 of the largest.  Eigenvalues are exact to ~eps lambda_max (2e-16),
+    so 1e-12 is far above round-off; measured lambda_min / lambda_max on this
+    1 x 1 x 3 mesh: 1.4e-6 SVK, 1.1e-6 neo-Hookean, 1.1e-7 Ogden (nu = 0.49,
+    so lambda_max is large).  The unconstrained K has exactly six zero
+    eigenvalues (rigid motions; measured |lambda| <= 6e-17 lambda_max, bound
+    1e-13) and the seventh is positive (measured 3e-6 .. 4e-5): what the
+    constraint removes, so the test can fail (and would on a rigid mode left
+    in the reduced system)."""
+    import scipy.linalg as sla
+
+    from cfsgen.config import NeoHookean
+    from cfsgen.scenes import actuator
+    from cfsgen.solvers.linear import splu_factorize
+
+    mat = {"svk": SVK(E=E, nu=NU), "neo_hookean": NeoHookean(E=1e6, nu=0.3), "ogden": actuator().material}[material]
+    sc = arm_at(0, cells_xy=1, cells_z=3).model_copy(update={"material": mat})
+    captured = []
+
+    def factorize(A):
+        captured.append(A)
+        return splu_factorize(A)
+
+    mech = Mechanics(sc, factorize=factorize)
+    cons = mech.constraints("clamp")
+    ev, _ = mech.evaluator(LoadState(), cons)
+    ev(np.zeros(cons.n_red), True)
+    A = captured[-1].toarray()
+    np.testing.assert_allclose(A, A.T, rtol=0, atol=1e-12 * np.abs(A).max())
+    sla.cholesky(A)  # raises unless positive definite
+    lam = np.linalg.eigvalsh(A)
+    assert lam[0] > 1e-12 * lam[-1], lam[0] / lam[-1]
+    re, Ke, _, _ = mech.internal_forces(np.zeros(mech.n_dofs), True)
+    K = np.zeros((mech.n_dofs, mech.n_dofs))
+    ed = mech._edofs
+    for e_ in range(ed.shape[0]):
+        K[np.ix_(ed[e_], ed[e_])] += Ke[e_]
+    mu = np.linalg.eigvalsh(K)
+    assert np.abs(mu[:6]).max() <= 1e-13 * mu[-1], mu[:7] / mu[-1]
+    assert mu[6] > 1e-12 * mu[-1], mu[:7] / mu[-1]
