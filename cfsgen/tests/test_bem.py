@@ -141,6 +141,10 @@ def test_invariants_scaling_permittivity_positivity():
       is invisible and C scales by e (1e-10);
     * mutual capacitances are positive, self capacitances exceed the sum of
       the mutual ones (the charge induced at infinity is positive);
+    * the symmetric part of the Maxwell matrix is positive definite (the
+      energy of any electrode potentials is positive) and the row sums, the
+      electrodes' capacitances to infinity, are positive: above 1e-6 of the
+      largest diagonal entry, far above round-off; measured >= 0.23 (both);
     * reciprocity: collocation is not symmetric by construction, so
       C_ij = C_ji holds to the discretisation error only: within 2 % here
       and closer on a finer mesh.
@@ -152,6 +156,9 @@ def test_invariants_scaling_permittivity_positivity():
     off = K[~np.eye(8, dtype=bool)]
     assert np.all(off < 0)
     assert np.all(K.sum(axis=0) > 0)
+    scale = np.diag(K).max()
+    assert np.linalg.eigvalsh(0.5 * (K + K.T)).min() > 1e-6 * scale
+    assert K.sum(axis=1).min() > 1e-6 * scale
     p2 = Panels(p.lo * 3.0, p.hi * 3.0, p.axis, p.sign, p.electrode, p.eps_behind, p.eps_front)
     K2, _ = maxwell_matrix(p2, 8)
     assert np.allclose(K2, 3.0 * K, rtol=1e-10, atol=0)
@@ -169,6 +176,78 @@ def test_invariants_scaling_permittivity_positivity():
 
     asym = [lopsided(PanelSettings(h=0.002, smallest=sm)) for sm in (4e-4, 1e-4)]
     assert asym[0] < 0.02 and asym[1] < asym[0], asym
+
+
+def _folded_system_numpy(I, Dn, perm, chi, row_kind, coef, e_rows):
+    """Plain numpy twin of :func:`.fold.folded_system` from the integrals at the fundamental targets.
+
+    ``I``, ``Dn``: (n_f, n_all) potential and normal-field integrals of every
+    panel at the fundamental panels' centroids.  A[c] = sum_g chi[c, g] M[:, perm[g]]
+    with M = I / 4 pi on electrode rows and coef Dn / 4 pi on dielectric
+    rows, plus the identity on the dielectric rows; E[c] the same fold of
+    Dn on the rows ``e_rows``.
+    """
+    M = np.where(row_kind[:, None] == 0, I, coef[:, None] * Dn) / (4 * np.pi)
+    A = np.einsum("cg,gij->cij", chi, np.stack([M[:, pg] for pg in perm]))
+    d = np.flatnonzero(row_kind == 1)
+    A[:, d, d] += 1.0
+    E = np.einsum("cg,gij->cij", chi, np.stack([Dn[e_rows][:, pg] for pg in perm]))
+    return A, E
+
+
+def test_folded_system_matches_its_numpy_twin():
+    """The numba assembly of the folded collocation matrix (rectangles and quads) == a plain numpy fold.
+
+    The actuator's panels with its three mirror planes (8 images, 8
+    classes), electrode rows and dielectric-jump rows (outer faces and
+    chamber walls).  With the closed form everywhere (``far`` huge) both
+    sides evaluate the same formulas, in a different order: the entries
+    agree to round-off (bound 1e-12 of the largest; measured 3e-16).  With
+    the production ``FAR`` the far-field Gauss rule differs from the closed
+    form by (diagonal / distance)^4 / 100 < 1e-6 relative (measured 3e-9
+    of the largest entry).  The quads are the panels carried by a
+    displacement odd about the centre, so the mirror symmetry holds.
+    """
+    from cfsgen.solvers.bem.deformed import deformed_panels, rest_corners
+    from cfsgen.solvers.bem.fold import QUAD, RECTANGLE, folded_system, quad_rows, rectangle_rows
+    from cfsgen.solvers.bem.polygon import polygon_integrals_numpy
+    from cfsgen.solvers.bem.rectangle import FAR
+
+    sc = actuator()
+    axes = mirror_axes(sc)
+    centre = np.asarray(sc.geometry.body.centre)
+    p = build_panels(sc, PanelSettings(h=0.02, smallest=0.01), {a: centre[a] for a in axes})
+    sym = panel_symmetry(p, axes, centre)
+    F = sym.fundamental
+    on_e = p.electrode >= 0
+    row_kind = (~on_e[F]).astype(np.int64)
+    e_rows = np.flatnonzero(on_e[F]).astype(np.int64)
+    coef = np.ascontiguousarray((2.0 * (p.eps_behind - p.eps_front) / (p.eps_behind + p.eps_front))[F])
+    assert sym.order == 8 and 0 < row_kind.sum() < len(F) and np.any(coef[row_kind == 1] != 0)
+
+    def check(cen, nrm, rows, kind, I, Dn):
+        A, E = folded_system(cen, nrm, rows, kind, sym.perm, sym.chi, row_kind, coef, e_rows, 1e9)
+        At, Et = _folded_system_numpy(I, Dn, sym.perm, sym.chi, row_kind, coef, e_rows)
+        np.testing.assert_allclose(A, At, rtol=0, atol=1e-12 * np.abs(At).max())
+        np.testing.assert_allclose(E, Et, rtol=0, atol=1e-12 * np.abs(Et).max())
+        A8, E8 = folded_system(cen, nrm, rows, kind, sym.perm, sym.chi, row_kind, coef, e_rows, FAR)
+        np.testing.assert_allclose(A8, At, rtol=0, atol=1e-6 * np.abs(At).max())
+        np.testing.assert_allclose(E8, Et, rtol=0, atol=1e-6 * np.abs(Et).max())
+
+    cen, nrm = np.ascontiguousarray(p.centroids[F]), np.ascontiguousarray(p.normals[F])
+    check(cen, nrm, rectangle_rows(p.lo, p.hi, p.axis), RECTANGLE, *panel_integrals_numpy(cen, nrm, p.lo, p.hi, p.axis))
+
+    qp = deformed_panels(p, lambda X: 20.0 * (X - centre[:, None]) * ((X - centre[:, None]) ** 2).sum(axis=0))
+    assert np.abs(qp.quads - rest_corners(p)).max() > 1e-3  # really deformed
+    cen, nrm = np.ascontiguousarray(qp.centroids[F]), np.ascontiguousarray(qp.normals[F])
+    I = np.empty((len(F), len(qp)))
+    Dn = np.empty_like(I)
+    for i in range(len(F)):
+        for j in range(len(qp)):
+            v, g = polygon_integrals_numpy(cen[i], qp.quads[j])
+            I[i, j], Dn[i, j] = v, g @ nrm[i]
+    check(cen, nrm, quad_rows(qp.quads), QUAD, I, Dn)
+
 
 def test_graded_nodes_contain_breaks_and_grade():
     """Nodes pass through every breakpoint, start at ``smallest`` next to it, never exceed ``h``."""

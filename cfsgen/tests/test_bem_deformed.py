@@ -8,10 +8,11 @@ from scipy.spatial.transform import Rotation
 
 from cfsgen.scenes import arm
 from cfsgen.solvers.bem.deformed import capacitances_bem, deformed_panels, rest_corners
-from cfsgen.solvers.bem.panels import PanelSettings, build_panels
+from cfsgen.solvers.bem.fold import QUAD, folded_system, quad_rows
+from cfsgen.solvers.bem.panels import Panels, PanelSettings, _box_faces, _face_panels, build_panels
 from cfsgen.solvers.bem.polygon import FAR, polygon_integrals_numpy, quad_pair
 from cfsgen.solvers.bem.rectangle import rect_gradient_numpy, rect_potential_numpy
-from cfsgen.solvers.bem.solver import rest_capacitances_bem
+from cfsgen.solvers.bem.solver import EPS0, maxwell_matrix, rest_capacitances_bem
 
 # coarse panels: 4,608 on the arm with its three mirror planes, a few seconds per solve
 COARSE = PanelSettings(h=0.05, smallest=4e-3, growth=2.0)
@@ -70,6 +71,66 @@ def test_quad_kernel_matches_its_numpy_twin():
         if np.linalg.norm(x - q.mean(axis=0)) > FAR * np.linalg.norm(q[2] - q[0]):
             I_far, _ = quad_pair(x, nv, q, FAR)
             assert I_far == pytest.approx(I_np, rel=1e-6)
+
+
+def _sphere_error(n: int, R: float = 0.7) -> float:
+    """C / (4 pi eps0 R) - 1 of a conducting sphere: the cube's n x n rectangles per face, mapped onto it.
+
+    The panels of the cube [-1, 1]^3 go through the deformed path
+    (:func:`deformed_panels`: corners moved by the displacement, each quad
+    made flat; the quad kernel of :func:`.fold.folded_system`; the generic
+    :func:`.solver.maxwell_matrix`).  The displacement maps each corner
+    equiangularly (tan) and radially onto the sphere of radius R.
+    """
+    h = 2.0 / n
+    parts = [_face_panels(flo, fhi, a, sg, PanelSettings(h=h, smallest=h), [], 1.0, 1.0)
+             for a, sg, flo, fhi in _box_faces((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))]
+    p = Panels(*(np.concatenate([getattr(q, f) for q in parts]) for f in
+                 ("lo", "hi", "axis", "sign", "electrode", "eps_behind", "eps_front")))
+    assert len(p) == 6 * n * n
+    p.electrode[:] = 0
+
+    def onto_sphere(X):
+        Y = np.tan(np.pi / 4 * X)
+        return R * Y / np.linalg.norm(Y, axis=0) - X
+
+    qp = deformed_panels(p, onto_sphere)
+    rows = quad_rows(qp.quads)
+    cen, nrm = np.ascontiguousarray(qp.centroids), np.ascontiguousarray(qp.normals)
+    assert np.all(np.einsum("nk,nk->n", cen, nrm) > 0)  # outward
+
+    def assemble(perm, chi, row_kind, coef, e_rows):
+        return folded_system(cen, nrm, rows, QUAD, perm, chi, row_kind, coef, e_rows, FAR)
+
+    K, _ = maxwell_matrix(qp, 1, assemble=assemble)
+    return K[0, 0] / (4 * np.pi * EPS0 * R) - 1
+
+
+def test_sphere_from_mapped_cube_panels_converges_at_second_order():
+    """Deformed path, closed form: a cube's panels mapped onto a sphere give C -> 4 pi eps0 R at second order.
+
+    On a sphere the exact charge density is uniform, which the piecewise
+    constant charge represents exactly: the only error is the faceting,
+    O((h / R)^2) with h / R = pi / (2 n).  The flat panels lie inside the
+    sphere, so C is low (capacitance grows with the conductor); their
+    mean depth is (h / R)^2 / 6 of R, 0.16 % at n = 16, measured -0.174 %.
+    Observed orders on n = 4, 8, 16: if the next term is at most (h / R)
+    times the leading one, within 0.22 of 2 on (4, 8) and 0.12 on (8, 16)
+    (as the FEM sphere test); measured 1.947 and 1.978.  The Richardson
+    extrapolation of (8, 16) must then be within |e(8)| (pi / 16) / 6 =
+    2.2e-4 of the closed form; measured 3.5e-5.  (The rest-state BEM has
+    rectangles only and cannot represent a sphere.)
+    """
+    ns = (4, 8, 16)
+    e = np.array([_sphere_error(n) for n in ns])
+    assert np.all(e < 0), e
+    mean_depth = (np.pi / (2 * ns[-1])) ** 2 / 6
+    assert 0.5 * mean_depth < -e[-1] < 2.0 * mean_depth, e
+    orders = np.log2(e[:-1] / e[1:])
+    assert orders[0] == pytest.approx(2.0, abs=0.22), (e, orders)
+    assert orders[1] == pytest.approx(2.0, abs=0.12), (e, orders)
+    extrapolated = (4 * e[2] - e[1]) / 3
+    assert abs(extrapolated) < abs(e[1]) * (np.pi / (2 * ns[1])) / 6, (e, extrapolated)
 
 
 def test_rest_corners_are_counter_clockwise_about_the_normal():

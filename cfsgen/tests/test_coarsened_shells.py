@@ -116,7 +116,12 @@ def test_coarsened_invariants_and_agreement(coarse_solver):
     Q = Rotation.from_rotvec([0.4, -0.7, 1.1]).as_matrix()
     r1 = coarse_solver.solve(u)
     r2 = coarse_solver.solve(compose(rigid(Q, np.array([0.3, -0.2, 0.5])), u))
-    np.testing.assert_allclose(r2.C, r1.C, rtol=1e-6)
+    # round-off only: cond(K_ff) * eps = 4.6e3 * 2.2e-16 = 1e-12 (1-norm estimate, bent);
+    # measured 2.0e-15 (see test_electrostatics::test_rigid_motion_invariance)
+    np.testing.assert_allclose(r2.C, r1.C, rtol=1e-11)
+    # positive definite, positive row sums (capacitances to infinity; measured >= 0.13 of the diagonal)
+    scale = np.abs(np.diag(K)).max()
+    assert np.linalg.eigvalsh(0.5 * (K + K.T)).min() > 1e-6 * scale and K.sum(axis=1).min() > 1e-6 * scale
     # the far air carries little of the field, so coarsening it must move the
     # readouts by well under this 5 cm level's own discretisation error (it
     # reads ~15 % high against the open-space value: bound a tenth of that;

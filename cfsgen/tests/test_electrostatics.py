@@ -244,13 +244,19 @@ def _cubed_sphere(R: float, R_out: float, n: int, layers: int) -> MeshHex:
 
 @pytest.mark.parametrize("outer, R_out", [("robin", 6.0), ("dirichlet", 3.0)])
 def test_sphere_open_space(outer, R_out):
-    """A conducting sphere alone in space: C = 4 pi eps0 R (within 1 %).
+    """A conducting sphere alone in space: C = 4 pi eps0 R (within 0.4 %).
 
     With the absorbing condition the outer radius is irrelevant for this
-    monopole (the condition is exact for it), so the 1 % is the faceting
-    error of the mesh.  The grounded outer sphere reads the known truncated
-    value 4 pi eps0 R R_out / (R_out - R): the treatment of the outer
-    boundary matters, and the Robin one removes the truncation.
+    monopole (the condition is exact for it), so what remains is the
+    O((h / R)^2) error of the mesh (rate: the next test).  At n = 10 cells
+    per cube edge, h / R = pi / (2 n) = 0.157: the bilinear facets of the
+    conductor lie inside the sphere by (h / R)^2 / 6 = 0.41 % of R on
+    average (C low by that), and the Q1 energy excess raises C by a term of
+    the same order.  Measured net: +0.172 % (Robin), +0.112 % (grounded),
+    so 0.4 %, the size of the faceting term alone, is 2.3x the measured
+    value.  The grounded outer sphere reads the known truncated value
+    4 pi eps0 R R_out / (R_out - R): the treatment of the outer boundary
+    matters, and the Robin one removes the truncation.
     """
     R = 1.0
     m, ns = _cubed_sphere(R, R_out, n=10, layers=20)
@@ -260,10 +266,63 @@ def test_sphere_open_space(outer, R_out):
     system = CondensedSystem.from_mesh(m, np.ones(m.t.shape[1]), [inner], outer_f, np.zeros(3), outer=outer)
     C = _maxwell(system, m.p)[0, 0]
     exact = 4 * np.pi * EPS0 * R * (1.0 if outer == "robin" else R_out / (R_out - R))
-    assert C == pytest.approx(exact, rel=0.01)
+    assert C == pytest.approx(exact, rel=4e-3)
     if outer == "robin":
         # and far from the grounded value at the same radius
         assert abs(C / (exact * R_out / (R_out - R)) - 1) > 0.1
+
+
+def _sphere_capacitance(n: int, robin: str, R: float = 1.0, R_out: float = 6.0) -> float:
+    """C / (4 pi eps0 R) - 1 of the cubed-sphere shell mesh with n cells per cube edge, 2 n layers.
+
+    ``robin``: ``"reference"`` (skfem's facet assembly of :meth:`CondensedSystem.from_mesh`,
+    centre given) or ``"per-frame"`` (the production solver's assembly on the
+    outer quads, :meth:`CondensedSystem.robin_data`, about the centroid of
+    the conductor's nodes, recomputed in every :meth:`CondensedSystem.assemble`).
+    """
+    m, ns = _cubed_sphere(R, R_out, n=n, layers=2 * n)
+    bf = m.boundary_facets()
+    outer_f = bf[np.all(np.linalg.norm(m.p[:, m.facets[:, bf]], axis=0) > 0.5 * (R + R_out), axis=0)]
+    system = CondensedSystem.from_mesh(m, np.ones(m.t.shape[1]), [np.arange(ns)], outer_f, np.zeros(3), outer="robin")
+    if robin == "per-frame":
+        # the outer quads in tensor order: local nodes 3, 5, 6, 7 of the last layer, as grid.build_grid
+        # takes them; the centroid weights on the conductor's nodes
+        top = m.t[[3, 5, 6, 7]]
+        quads = top[:, np.all(np.isclose(np.linalg.norm(m.p[:, top], axis=0), R_out), axis=0)]
+        assert quads.shape[1] == outer_f.size
+        weight = np.zeros(m.p.shape[1])
+        weight[:ns] = 1.0
+        system._setup_deformed_robin(quads, weight)
+    return _maxwell(system, m.p)[0, 0] / (4 * np.pi * EPS0 * R) - 1
+
+
+@pytest.mark.parametrize("robin", ["reference", "per-frame"])
+def test_sphere_capacitance_converges_at_second_order(robin):
+    """The capacitance itself converges to 4 pi eps0 R at second order (CondensedSystem + absorbing condition).
+
+    n = 4, 8, 16 cells per cube edge (2 n geometric radial layers, so every
+    cell halves).  Both error sources are O(h^2) (h / R = pi / (2 n)): the
+    faceting of the conductor and the Q1 energy excess (the solution is
+    smooth; the Robin condition is exact for the monopole).  If the next
+    term is at most (h / R) times the leading one, e = c h^2 (1 + k h) with
+    |k| <= 1 / R, the observed order of a pair (h, h / 2) is
+    2 + log2((1 + k h) / (1 + k h / 2)): within 0.22 of 2 on (4, 8) and
+    0.12 on (8, 16).  Measured 1.985 and 1.993 (reference), the same for
+    the per-frame assembly.  A first-order error (an inexact outer
+    condition, a wrong Robin centre, a geometry error) fails this.
+
+    The limit must be the closed form, not merely some value: the
+    Richardson extrapolation (4 C(h / 2) - C(h)) / 3 removes the h^2 term;
+    what is left, -c k h^3 / 6, is at most |e(h)| h / 6 = 8.8e-5 on (8, 16)
+    under the same assumption.  Measured 4.5e-6.
+    """
+    ns = (4, 8, 16)
+    e = np.array([_sphere_capacitance(n, robin) for n in ns])
+    orders = np.log2(e[:-1] / e[1:])
+    assert orders[0] == pytest.approx(2.0, abs=0.22), (e, orders)
+    assert orders[1] == pytest.approx(2.0, abs=0.12), (e, orders)
+    extrapolated = (4 * e[2] - e[1]) / 3
+    assert abs(extrapolated) < abs(e[1]) * (np.pi / (2 * ns[1])) / 6, (e, extrapolated)
 
 
 # ----------------------------------------------- convergence: manufactured
@@ -320,15 +379,48 @@ def test_reciprocity_and_signs(arm_solver):
     np.testing.assert_allclose(C[0], C[3], rtol=1e-9)
 
 
+def test_maxwell_matrix_is_positive_definite_with_positive_row_sums(arm_solver):
+    """The Maxwell matrix of a body in open space is symmetric positive definite, its row sums positive.
+
+    The electrostatic energy of electrode potentials v is v^T K v / 2 > 0
+    for v != 0, and row i's sum is the charge on electrode i with every
+    electrode at 1 V: electrode i's capacitance to infinity (C_i0 > 0).  In
+    the FEM both follow from K = D - B^T K_ff^-1 B with K_ff positive
+    definite, so they hold to round-off at any resolution; a lost outer
+    condition (pure Neumann: K 1 = 0) makes the row sums vanish.  They must
+    exceed 1e-6 of the largest diagonal entry, far above round-off (1e-12)
+    and far below the physical value: the eigenvalues and row sums measured
+    at rest and bent are >= 0.10 and >= 0.13 of the largest diagonal.
+    """
+    for u in (None, bend(0.15)):
+        K = arm_solver.solve(u).maxwell
+        scale = np.abs(np.diag(K)).max()
+        np.testing.assert_allclose(K, K.T, atol=1e-10 * scale)
+        assert np.linalg.eigvalsh(0.5 * (K + K.T)).min() > 1e-6 * scale
+        assert K.sum(axis=1).min() > 1e-6 * scale
+
+
 def test_rigid_motion_invariance(arm_solver):
-    """A rigid motion of the deformed body leaves every C_ij unchanged (1e-6)."""
+    """A rigid motion of the deformed body leaves every C_ij unchanged, to round-off (1e-11).
+
+    The air map, the per-frame absorbing condition (about the deformed
+    body's centroid) and the Q1 stiffness are all equivariant, so the two
+    solves differ by the rounding of the rotated coordinates only.  A direct
+    solve's relative error is at most about cond(K_ff) * eps: the 1-norm
+    condition estimate of this level's bent K_ff is 6.0e3 (4.6e3 with the
+    coarsened shells), times 2.2e-16 gives 1.3e-12, and 1e-11 leaves a
+    factor 8 for the reactions.  Measured 1.8e-15 (2.0e-15 coarsened).  A
+    non-equivariant term shows far above this: a Robin centre off by a
+    fixed 1 mm (10 um) in global coordinates changes C by 8.7e-7 (8.7e-9)
+    under this motion, which the former bound of 1e-6 let pass.
+    """
     u = bend(0.15)
     Q = Rotation.from_rotvec([0.4, -0.7, 1.1]).as_matrix()
     moved = compose(rigid(Q, np.array([0.3, -0.2, 0.5])), u)
     r1 = arm_solver.solve(u)
     r2 = arm_solver.solve(moved)
     assert r1.min_j_air > 0.1
-    np.testing.assert_allclose(r2.C, r1.C, rtol=1e-6)
+    np.testing.assert_allclose(r2.C, r1.C, rtol=1e-11)
     # and the deformation did change the readouts (the test is not vacuous)
     r0 = arm_solver.solve(None)
     assert np.max(np.abs(r1.C / r0.C - 1)) > 1e-3
@@ -349,7 +441,11 @@ def test_pullback_matches_explicit_deformed_mesh(arm_solver):
 
     The deformed mesh is built explicitly (nodes at the mapped positions)
     and assembled by skfem; the map is isoparametric, so both discretise the
-    same problem and agree far inside the issue's 0.5 %: we check 1e-6.
+    same problem with the same 2 x 2 x 2 rule, and only round-off separates
+    them: two direct solves (pardiso, SuperLU) of matrices that agree to
+    round-off, each within cond(K_ff) * eps = 6e3 * 2.2e-16 = 1.3e-12
+    (the 1-norm condition estimate of this level, bent).  Bound 1e-11;
+    measured 2.2e-15.
     """
     u = bend(0.1)
     r = arm_solver.solve(u)
@@ -376,7 +472,7 @@ def test_pullback_matches_explicit_deformed_mesh(arm_solver):
         phi[ei] = 1.0
         phi[f] = spsolve(Kff.tocsc(), -K[f][:, ei] @ np.ones(ei.size))
         C[n] = -(K[ej] @ phi).sum() * EPS0
-    np.testing.assert_allclose(r.C, C, rtol=1e-6)
+    np.testing.assert_allclose(r.C, C, rtol=1e-11)
 
 
 def test_inverted_air_raises(arm_solver):
