@@ -103,16 +103,16 @@ def test_svk_uniaxial_force_stretch_to_30_percent():
     assert np.min(errors) > 0.0, errors
 
 
-def _block_scene(cells: int) -> Scene:
-    """A 0.1 x 0.1 x 0.2 m SVK block clamped at z = 0, no electrodes."""
+def _block_scene(cells: int, material=None, sri: bool = False) -> Scene:
+    """A 0.1 x 0.1 x 0.2 m block clamped at z = 0, no electrodes (SVK unless ``material`` is given)."""
     return Scene(
         name="block",
         geometry=Geometry(body=Box(lo=(0.0, 0.0, -0.2), hi=(0.1, 0.1, 0.0)), clamp="z+", tip="z-"),
-        material=SVK(E=1e6, nu=0.3),
+        material=material if material is not None else SVK(E=1e6, nu=0.3),
         electrodes=(),
         layers=(),
         families=("bending",),
-        discretisation=Discretisation(cells_xy=cells, cells_z=2 * cells),
+        discretisation=Discretisation(cells_xy=cells, cells_z=2 * cells, selective_reduced_integration=sri),
     )
 
 
@@ -138,17 +138,19 @@ def _manufactured(X):
     return u, grad
 
 
-def _manufactured_error(cells: int) -> float:
+def _manufactured_error(cells: int, material=None, sri: bool = False) -> float:
     """L2 error of the finite-strain solve whose exact solution is u*.
 
     The load is the weak form of u* itself, f_a = int P(F*) : grad N_a dV
     (body force and surface tractions of u* together), integrated with a
-    high-order rule, so u_h is the Galerkin approximation of u*.
+    high-order rule, so u_h is the Galerkin approximation of u* (with
+    ``sri``, up to the quadrature error of the reduced volumetric rule).
     """
     from cfsgen.solvers.fem import reference_field
 
-    sc = _block_scene(cells)
+    sc = _block_scene(cells, material, sri)
     mech = Mechanics(sc)
+    assert mech.selective_reduced_integration == sri
     fine = reference_field(mech.body.mesh, intorder=9)
     Xq = fine.basis.global_coordinates().value  # (3, nel, nqp)
     _, grad = _manufactured(Xq)
@@ -187,6 +189,33 @@ def test_convergence_order_manufactured_solution():
     rates = np.log2(errs[:-1] / errs[1:])
     assert np.all(rates > 2.5), rates
     assert abs(rates[-1] - 3.0) < 0.3, rates
+
+
+def test_convergence_order_ogden_with_selective_reduced_integration():
+    """The actuator's path (Ogden law, volumetric part on the reduced 2 x 2 x 2
+    rule) converges at the same L2 rate 3 on the manufactured solution.
+
+    A 2-point Gauss rule is exact to degree 3 = 2k - 1 for Q2 (k = 2), which
+    keeps the quadrature's consistency error from lowering the L2 rate; a
+    consistency error would cap it at 2 or below, so every rate must exceed
+    2.5.  Measured 3.51 and 3.38: on 1, 2, 4 cells this law is still
+    pre-asymptotic from above (fully integrated it gives 3.21, 3.43), so the
+    finest pair is bounded by 4 (faster than h^4 would mean the error had
+    reached the solver's tolerance) rather than within 0.3 of 3.  The actuator's own bulk modulus (nu = 0.49) is not used here: with
+    it, the dead load of this u* (|grad u| up to 0.13, J != 1) has other
+    equilibria close by and Newton lands on them (measured at nu = 0.4: errors
+    that grow under refinement), so the block takes the Ogden fit's shear
+    modulus with the bulk modulus of nu = 0.3; locking at nu = 0.49 is
+    test_sri.py's cantilever test."""
+    from cfsgen.config import Ogden
+    from cfsgen.scenes import OGDEN_ALPHA, OGDEN_MU, OGDEN_SHEAR
+
+    nu = 0.3
+    law = Ogden(mu=OGDEN_MU, alpha=OGDEN_ALPHA, bulk=2 * OGDEN_SHEAR * (1 + nu) / (3 * (1 - 2 * nu)), density=1000.0)
+    errs = np.array([_manufactured_error(n, law, sri=True) for n in (1, 2, 4)])
+    rates = np.log2(errs[:-1] / errs[1:])
+    assert np.all(rates > 2.5), rates
+    assert np.all(rates < 4.0), rates
 
 
 def test_scaling_E_and_load_leaves_displacement_unchanged():
