@@ -230,3 +230,52 @@ def test_default_inflation_pressures_unchanged(default_episode):
     np.testing.assert_allclose(p, DEFAULT_PRESSURES, rtol=1e-6)
     res = flow_check(inflation, CHAMBER, p)
     assert res.failing().tolist() == list(range(20))
+
+
+def test_chamber_volume_of_a_quadratic_deformation_is_exact():
+    """The deformed chamber volume that the gas law uses, against an independent
+    volume integral.
+
+    The solver takes the volume as the surface integral 1/3 int x . n da over
+    the deformed chamber facets (``pressure_forces``).  Under a map phi(X) =
+    X + u(X) with u quadratic, the Q2 facets represent the deformed surface
+    exactly, so that integral must equal int_chamber det(grad phi) dX, here
+    computed over the chamber box with a 4-point Gauss rule (det grad phi is
+    a cubic, so the rule is exact): both agree to round-off (bound 1e-12,
+    measured 1e-16; the map changes the volume by 6.8 %, so a wrong normal, weight or
+    deformed-area formula shows at order 1e-2)."""
+    from cfsgen.solvers.kernels import pressure_forces, pressure_forces_numpy
+
+    mech = _mechanics()
+    ch = mech.scene.geometry.chamber
+    lo, hi = np.array(ch.lo), np.array(ch.hi)
+    c = 0.5 * (lo + hi)
+    A = np.array([[0.04, 0.02, -0.01], [0.0, -0.03, 0.02], [0.01, 0.0, 0.05]])  # linear part
+    B = np.array([3.0, -2.0, 1.5])  # m^-1, quadratic part: u_i += B_i (X - c)_{i+1} (X - c)_{i+2}
+
+    def u_of(X):  # X (n, 3) -> u (n, 3)
+        d = X - c
+        return d @ A.T + B * np.roll(d, -1, axis=1) * np.roll(d, -2, axis=1)
+
+    def grad_phi(X):  # (n, 3, 3)
+        d = X - c
+        G = np.broadcast_to(np.eye(3) + A, (len(X), 3, 3)).copy()
+        for i in range(3):
+            j, k = (i + 1) % 3, (i + 2) % 3
+            G[:, i, j] += B[i] * d[:, k]
+            G[:, i, k] += B[i] * d[:, j]
+        return G
+
+    g, w = np.polynomial.legendre.leggauss(4)
+    pts = [lo[k] + (hi[k] - lo[k]) * (g + 1) / 2 for k in range(3)]
+    wts = [(hi[k] - lo[k]) / 2 * w for k in range(3)]
+    X = np.stack(np.meshgrid(*pts, indexing="ij"), axis=-1).reshape(-1, 3)
+    W = np.einsum("i,j,k->ijk", *wts).ravel()
+    V_exact = float(W @ np.linalg.det(grad_phi(X)))
+    V0 = float(np.prod(hi - lo))
+    assert abs(V_exact / V0 - 1) > 0.05  # the map does change the volume
+
+    x = (mech.field.X + u_of(mech.field.X)).ravel()
+    for kernel in (pressure_forces, pressure_forces_numpy):
+        _, _, vol = kernel(x.copy(), *mech._chamber_args(), False)
+        assert -vol.sum() == pytest.approx(V_exact, rel=1e-12), kernel.__name__
