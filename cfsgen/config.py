@@ -222,7 +222,7 @@ class Discretisation(_Frozen):
 
     level: int = Field(0, ge=0, le=5)
     electrostatics_level: str = Field("lean", description="electrostatics preset: lean, fast, draft, coarse, medium, fine, finest")
-    # upper bounds: twice the finest preset's (SOLID_LEVELS[5] = 6 x 60, WALL_LEVELS[5] = 8);
+    # upper bounds (our choice): twice the finest preset's (SOLID_LEVELS[5] = 6 x 60, WALL_LEVELS[5] = 8);
     # beyond them a mesh only fails on memory, after the work has started
     cells_xy: int | None = Field(None, ge=1, le=12)
     cells_z: int | None = Field(None, ge=1, le=120)
