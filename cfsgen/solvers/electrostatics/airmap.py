@@ -249,7 +249,8 @@ class AirMap:
         g = self.grid
         cells = np.nonzero(g.is_chamber)[0]
         # the Laplacian of the chamber cells on the full node numbering
-        m = MeshHex(g.mesh.p, g.mesh.t[:, cells])
+        # (contiguous: skfem would copy it anyway, with a warning per scene)
+        m = MeshHex(g.mesh.p, np.ascontiguousarray(g.mesh.t[:, cells]))
         K = asm(laplace, Basis(m, ElementHex1())).tocsr()
         inner = g.chamber_nodes
         nodes = np.unique(g.mesh.t[:, cells])
