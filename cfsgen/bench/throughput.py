@@ -33,6 +33,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from cfsgen.io import write_json
 
 log = logging.getLogger(__name__)
@@ -125,6 +127,7 @@ def recorded_run(folder: str | Path) -> dict:
     wall = max(end) - start
     frames = sum(e.frames for e in done)
     run = m.run or {}
+    split = _time_split(Path(folder), done)
     disc = run.get("scene_config", {}).get("discretisation", {})
     return {
         "folder": str(folder),
@@ -137,7 +140,45 @@ def recorded_run(folder: str | Path) -> dict:
         "seconds_per_frame_per_worker": sum(e.wall_s for e in done) / frames,
         "electrostatics_level": disc.get("electrostatics_level") if run.get("capacitance") else None,
         "first_start": datetime.fromtimestamp(start).astimezone().isoformat(timespec="seconds"),
+        "time_split": split,
     }
+
+
+def _time_split(folder: Path, done: list) -> dict:
+    """Where a recorded run's time went, per frame and worker (ms), from its shards' own timings.
+
+    ``mechanics`` and ``electrostatics`` are the solvers' recorded times per
+    frame, ``other`` the rest of the episodes' wall time (setup, writing);
+    ``fallback_frames`` counts frames whose air map needed a fallback (a
+    margin other than the level's first, or the uncoarsened grid) and
+    ``fallback_electrostatics`` is their mean electrostatics time, so the
+    tail of slow frames shows next to the median frame's.
+    """
+    import xarray as xr
+
+    mech = es = wall = 0.0
+    frames = n_fb = 0
+    es_fb, es_frames = 0.0, []
+    for e in done:
+        with xr.open_dataset(folder / e.shard) as ds:
+            mech += float(ds["mechanics_time"].sum())
+            if "electrostatics_time" in ds:
+                t = ds["electrostatics_time"].values
+                es_frames.append(t)
+                es += float(t.sum())
+                if "air_map_variant" in ds:
+                    fb = ds["air_map_variant"].values > 0
+                    n_fb += int(fb.sum())
+                    es_fb += float(t[fb].sum())
+        wall += e.wall_s
+        frames += e.frames
+    ms = 1e3 / max(frames, 1)
+    out = {"mechanics": mech * ms, "electrostatics": es * ms, "other": (wall - mech - es) * ms, "frames": frames}
+    if es_frames:
+        out["electrostatics_median"] = 1e3 * float(np.median(np.concatenate(es_frames)))
+        out["fallback_frames"] = n_fb
+        out["fallback_electrostatics"] = 1e3 * es_fb / n_fb if n_fb else float("nan")
+    return out
 
 
 def _recorded_table(runs: list[dict]) -> str:
@@ -148,6 +189,17 @@ def _recorded_table(runs: list[dict]) -> str:
                      f"{r['wall_s']:8.0f} {r['fps']:7.2f} {r['seconds_per_frame_per_worker']:14.3f}")
     total = sum(r["wall_s"] for r in runs)
     lines.append(f"total: {sum(r['frames'] for r in runs)} frames in {total:.0f} s ({total / 60:.1f} min)")
+    lines.append("")
+    lines.append("where the time goes, ms per frame and worker (from the shards' own timings):")
+    head = f"{'family':11s} {'mechanics':>9s} {'electrostatics':>14s} {'(median)':>8s} {'other':>6s} {'fallback frames':>15s} {'(their ES)':>10s}"
+    lines += [head, "-" * len(head)]
+    for r in runs:
+        t = r["time_split"]
+        es = f"{t['electrostatics']:14.1f}" if "electrostatics_median" in t else f"{'-':>14s}"
+        med = f"{t['electrostatics_median']:8.1f}" if "electrostatics_median" in t else f"{'-':>8s}"
+        fb = f"{t['fallback_frames']:15d}" if "fallback_frames" in t else f"{'-':>15s}"
+        fbt = f"{t['fallback_electrostatics']:10.1f}" if t.get("fallback_frames") else f"{'-':>10s}"
+        lines.append(f"{r['family']!s:11s} {t['mechanics']:9.1f} {es} {med} {t['other']:6.1f} {fb} {fbt}")
     return "\n".join(lines)
 
 

@@ -235,5 +235,9 @@ def test_throughput_from_a_recorded_run(reference, tmp_path):
     assert max(walls) - 1 <= run["wall_s"] <= sum(walls) + EPISODES + 1
     assert run["fps"] == pytest.approx(run["frames"] / run["wall_s"])
     assert run["seconds_per_frame_per_worker"] == pytest.approx(sum(walls) / (EPISODES * FRAMES))
+    # where the time went: the solvers' recorded times plus the rest make up the episodes' wall time
+    t = run["time_split"]
+    assert t["frames"] == run["frames"] and t["mechanics"] > 0 and t["other"] >= 0
+    assert t["mechanics"] + t["electrostatics"] + t["other"] == pytest.approx(1e3 * run["seconds_per_frame_per_worker"])
     with pytest.raises(SystemExit):
         main(["--from-run", str(tmp_path), "--out", str(tmp_path / "x.json")])
