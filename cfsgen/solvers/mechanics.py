@@ -193,7 +193,11 @@ class Mechanics:
     def __init__(self, scene: Scene, disc: Discretisation | None = None, factorize=None):
         self.scene = scene
         self.disc = disc or scene.discretisation
-        self.factorize = factorize or default_factorizer()
+        # Without a chamber every load is dead or prescribed and every law
+        # hyperelastic, so the tangents are symmetric (measured to 6e-17 on the
+        # arm's twist_bend): Pardiso factorises them as symmetric, 4.8 -> 2.9 ms
+        # per tangent.  A pressurised chamber (follower load) keeps mtype 11.
+        self.factorize = factorize or default_factorizer(symmetric=scene.geometry.chamber is None)
         self.body: BodyMesh = body_mesh(scene, self.disc)
         q = self.disc.quadrature_order
         # the whole law, for point evaluations; cell forces go through self._terms

@@ -20,9 +20,10 @@ import ctypes
 
 import numpy as np
 
-__all__ = ["Pardiso", "SPD", "NONSYMMETRIC"]
+__all__ = ["Pardiso", "SPD", "SYMMETRIC_INDEFINITE", "NONSYMMETRIC"]
 
 SPD = 2  # real symmetric positive definite: upper triangle given
+SYMMETRIC_INDEFINITE = -2  # real symmetric indefinite (Bunch-Kaufman): upper triangle given
 NONSYMMETRIC = 11  # real non-symmetric: whole matrix given
 
 
@@ -45,16 +46,18 @@ class Pardiso:
 
     Parameters
     ----------
-    indptr, indices : CSR structure; for ``mtype = SPD`` of the upper triangle
-        only, for ``NONSYMMETRIC`` of the whole matrix.
-    mtype : Pardiso's matrix type, :data:`SPD` or :data:`NONSYMMETRIC`.
+    indptr, indices : CSR structure; for ``SPD`` and ``SYMMETRIC_INDEFINITE`` of
+        the upper triangle only, for ``NONSYMMETRIC`` of the whole matrix.
+    mtype : Pardiso's matrix type, :data:`SPD`, :data:`SYMMETRIC_INDEFINITE` or
+        :data:`NONSYMMETRIC`.
 
     Not thread-safe: use one per thread or process.
     """
 
     def __init__(self, indptr: np.ndarray, indices: np.ndarray, mtype: int = SPD):
-        if mtype not in (SPD, NONSYMMETRIC):
-            raise ValueError(f"unsupported Pardiso matrix type {mtype}; use {SPD} (SPD) or {NONSYMMETRIC} (non-symmetric)")
+        if mtype not in (SPD, SYMMETRIC_INDEFINITE, NONSYMMETRIC):
+            raise ValueError(f"unsupported Pardiso matrix type {mtype}; use {SPD} (SPD), "
+                             f"{SYMMETRIC_INDEFINITE} (symmetric indefinite) or {NONSYMMETRIC} (non-symmetric)")
         loader = _mkl_loader()
         self._lib = loader._mkl_pardiso
         self._mkl = loader.libmkl
@@ -70,6 +73,14 @@ class Pardiso:
         self.iparm[34] = 1  # zero-based indexing
         if mtype == SPD:
             self.iparm[9] = 8  # pivot perturbation 1e-8 (SPD: never used)
+        elif mtype == SYMMETRIC_INDEFINITE:
+            # MKL's recommendation for symmetric indefinite matrices: pivot
+            # perturbation 1e-8, up to two steps of iterative refinement (taken
+            # when a pivot was perturbed), symmetric scaling and weighted matching
+            self.iparm[7] = 2
+            self.iparm[9] = 8
+            self.iparm[10] = 1
+            self.iparm[12] = 1
         else:
             # MKL's defaults for non-symmetric matrices: perturbation 1e-13,
             # up to two steps of iterative refinement, scaling and matching

@@ -68,3 +68,66 @@ def test_pardiso_solves_several_right_hand_sides():
     X = linear.PardisoFactorizer()(A)(B)
     assert X.shape == B.shape
     assert np.linalg.norm(A @ X - B) <= 1e-12 * np.linalg.norm(B)
+
+
+def _symmetric(n: int = 400, seed: int = 0, indefinite: bool = False) -> sp.csr_matrix:
+    """A sparse symmetric matrix (definite, or with a few negative eigenvalues, like a tangent past a limit point)."""
+    rng = np.random.default_rng(seed)
+    A = _matrix(n=n, seed=seed)
+    S = sp.csr_matrix(A + A.T)
+    if indefinite:
+        S = sp.csr_matrix(S - sp.diags(np.r_[np.full(5, 6.0), np.zeros(2 * n - 5)]))
+    S.sort_indices()
+    return S
+
+
+@pytest.mark.parametrize("indefinite", [False, True])
+def test_symmetric_mode_matches_superlu_and_factorises_the_upper_triangle(indefinite):
+    """Declared symmetric: one analysis per pattern on the upper triangle (mtype -2),
+    the same solution as SuperLU of the whole matrix (condition ~10-100: 1e-11)."""
+    from cfsgen.solvers.pardiso import SYMMETRIC_INDEFINITE
+
+    fac = linear.PardisoFactorizer(symmetric=True)
+    b = np.random.default_rng(4).normal(size=800)
+    for seed in range(2):
+        A = _symmetric(seed=seed, indefinite=indefinite)
+        if indefinite:
+            assert np.linalg.eigvalsh(A.toarray()).min() < 0  # really indefinite
+        x = fac(A)(b)
+        ref = linear.splu_factorize(A)(b)
+        assert np.linalg.norm(x - ref) <= 1e-11 * np.linalg.norm(ref)
+        if seed == 0:
+            first = fac._pardiso
+    assert fac._pardiso is first and first.mtype == SYMMETRIC_INDEFINITE
+    assert first.ja.size == sp.triu(A).nnz  # only the upper triangle went in
+
+
+def test_symmetric_declaration_refuted_falls_back_to_lu(caplog):
+    """A non-symmetric matrix declared symmetric is factorised whole (mtype 11), with a warning."""
+    from cfsgen.solvers.pardiso import NONSYMMETRIC
+
+    A = _matrix(seed=5)
+    b = np.ones(800)
+    fac = linear.PardisoFactorizer(symmetric=True)
+    with caplog.at_level("WARNING"):
+        x = fac(A)(b)
+    assert fac._pardiso.mtype == NONSYMMETRIC and "not" in caplog.text
+    assert np.linalg.norm(A @ x - b) <= 1e-12 * np.linalg.norm(b)
+
+
+def test_arm_tangents_are_factorised_as_symmetric_and_the_actuator_s_are_not():
+    """The physics decides: the arm (dead loads, SVK) gets the symmetric mode, and its
+    frame is the same as with SuperLU; the actuator (follower pressure) keeps LU."""
+    from cfsgen.config import Bending, Discretisation
+    from cfsgen.scenes import actuator, arm
+    from cfsgen.solvers.mechanics import Mechanics
+    from cfsgen.solvers.pardiso import SYMMETRIC_INDEFINITE
+
+    sc = arm().model_copy(update={"discretisation": Discretisation(level=0)})
+    mech = Mechanics(sc)
+    assert mech.factorize.symmetric and not Mechanics(actuator()).factorize.symmetric
+    rec = list(mech.episode(Bending(frames=2)))[-1]
+    assert mech.factorize._pardiso.mtype == SYMMETRIC_INDEFINITE
+    ref = list(Mechanics(sc, factorize=linear.splu_factorize).episode(Bending(frames=2)))[-1]
+    # both converge to Newton's tolerance (1e-9 of the load): the tips agree far below it
+    np.testing.assert_allclose(rec.tip_displacement, ref.tip_displacement, rtol=1e-9)
