@@ -9,7 +9,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "atomic_write_text", "write_json", "cached_array"]
+__all__ = ["atomic_path", "atomic_write_text", "write_json", "save_png", "cached_array"]
 
 
 @contextmanager
@@ -39,6 +39,18 @@ def atomic_path(target: str | Path, suffix: str = "") -> Iterator[Path]:
 def atomic_write_text(target: str | Path, text: str) -> None:
     with atomic_path(target) as tmp:
         tmp.write_text(text)
+
+
+def save_png(fig, target: str | Path, dpi: int = 120) -> Path:
+    """Write a matplotlib figure as PNG atomically (a finished file or none), then close it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with atomic_path(target) as tmp:  # its name ends in .tmp: the format must be given
+            fig.savefig(tmp, dpi=dpi, format="png")
+    finally:
+        plt.close(fig)
+    return Path(target)
 
 
 def write_json(obj, target: str | Path, indent: int = 2) -> None:

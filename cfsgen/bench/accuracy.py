@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from cfsgen.config import FAMILIES, Bending, Discretisation, Inflation, Scene
-from cfsgen.io import atomic_path
+from cfsgen.io import save_png
 from cfsgen.scenes import builtin_scene
 from cfsgen.solvers.mechanics import Mechanics
 
@@ -266,10 +266,5 @@ def plot(res: dict, path: str | Path) -> None:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    try:
-        # atomically: a finished PNG or none (the temporary name ends in .tmp)
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=120, format="png")
-    finally:
-        plt.close(fig)
+    save_png(fig, path, dpi=120)
 

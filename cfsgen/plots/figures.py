@@ -14,7 +14,7 @@ import numpy as np
 import xarray as xr
 
 from cfsgen.config import validate_scene
-from cfsgen.io import atomic_path
+from cfsgen.io import save_png
 
 __all__ = ["plot_episode", "plot_readouts", "plot_selected", "plot_deformed"]
 
@@ -26,18 +26,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _save(plt, fig, path: str | Path, dpi: int) -> Path:
-    """Write ``fig`` as PNG atomically (a finished file or none) and close it."""
-    path = Path(path)
-    try:
-        # the temporary name ends in .tmp, so the format must be given
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=dpi, format="png")
-    finally:
-        plt.close(fig)
-    return path
 
 
 def _label(ds: xr.Dataset, r: int) -> str:
@@ -60,7 +48,7 @@ def plot_readouts(ds: xr.Dataset, path: Path) -> Path:
     axes[0, 0].set_ylabel("calibrated readout (C - C_rest)/C_rest (%)")
     fig.suptitle(f"{ds.attrs['scene']} / {ds.attrs['family']}: calibrated readouts")
     fig.tight_layout()
-    return _save(plt, fig, path, dpi=120)
+    return save_png(fig, path, dpi=120)
 
 
 def plot_selected(ds: xr.Dataset, path: Path, n: int = 4) -> Path:
@@ -78,7 +66,7 @@ def plot_selected(ds: xr.Dataset, path: Path, n: int = 4) -> Path:
         ax.set_xlabel("frame")
     fig.suptitle(f"{ds.attrs['scene']} / {ds.attrs['family']}: four selected readouts")
     fig.tight_layout()
-    return _save(plt, fig, path, dpi=120)
+    return save_png(fig, path, dpi=120)
 
 
 def plot_deformed(ds: xr.Dataset, path: Path, frames: list[int] | None = None) -> Path:
@@ -130,7 +118,7 @@ def plot_deformed(ds: xr.Dataset, path: Path, frames: list[int] | None = None) -
         ax.set_box_aspect((1, 1, 1))
     fig.suptitle(f"{ds.attrs['scene']} / {ds.attrs['family']}: deformed body, electrodes coloured by layer")
     fig.tight_layout()
-    return _save(plt, fig, path, dpi=110)
+    return save_png(fig, path, dpi=110)
 
 
 def _electrode_outline(scene, e, n: int = 12) -> np.ndarray:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cfsgen.io import atomic_path
+from cfsgen.io import save_png
 from cfsgen.solvers.electrostatics.grid import LOCAL_XI, EsGrid
 
 __all__ = ["cross_section_edges", "plot_cross_sections"]
@@ -69,9 +69,7 @@ def plot_cross_sections(grids: dict[str, EsGrid], path: str | Path, z: float = -
     fig.suptitle(f"electrostatic mesh cut at z = {z:g} m (reference configuration)", fontsize=10)
     fig.tight_layout()
     path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=130, format="png")
-    plt.close(fig)
+    save_png(fig, path, dpi=130)
     return path
 
 

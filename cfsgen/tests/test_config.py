@@ -28,6 +28,12 @@ def _arm_data() -> dict:
         (lambda d: d["electrodes"].__setitem__(4, dict(d["electrodes"][0], z=[-0.2, -0.1])), "electrodes[4] overlaps electrodes[0]"),
         (lambda d: d.update(families=["bending", "swimming"]), "unknown family 'swimming'"),
         (lambda d: d["geometry"]["body"].update(hi=[0.05, 0.05, -2.0]), "geometry.body"),
+        # readouts need layers of >= 2 electrodes; cell counts are bounded
+        (lambda d: d.update(layers=[]), "layers: the scene has electrodes but no layer"),
+        (lambda d: d.update(layers=[[1, 2, 3, 4], []]), "layers[1] has 0 electrode(s)"),
+        (lambda d: d.update(layers=[[1, 2, 3, 4], [5]]), "layers[1] has 1 electrode(s)"),
+        (lambda d: d["discretisation"].update(cells_xy=100000), "discretisation.cells_xy"),
+        (lambda d: d["discretisation"].update(cells_z=100000), "discretisation.cells_z"),
     ],
 )
 def test_bad_scene_values_name_the_field(mutate, field):
@@ -131,24 +137,6 @@ def test_scene_name_plain_names_are_kept():
     data = _arm_data()
     data["name"] = "arm-v2.1_soft"
     assert validate_scene(data, "test").name == "arm-v2.1_soft"
-
-
-@pytest.mark.parametrize(
-    "mutate, text",
-    [
-        (lambda d: d.update(layers=[]), "layers: the scene has electrodes but no layer"),
-        (lambda d: d.update(layers=[[1, 2, 3, 4], []]), "layers[1] has 0 electrode(s)"),
-        (lambda d: d.update(layers=[[1, 2, 3, 4], [5]]), "layers[1] has 1 electrode(s)"),
-        (lambda d: d["discretisation"].update(cells_xy=100000), "discretisation.cells_xy"),
-        (lambda d: d["discretisation"].update(cells_z=100000), "discretisation.cells_z"),
-    ],
-)
-def test_layers_must_give_readouts_and_cell_counts_are_bounded(mutate, text):
-    data = _arm_data()
-    mutate(data)
-    with pytest.raises(ConfigError) as err:
-        validate_scene(data, "test")
-    assert text in str(err.value)
 
 
 def test_inflation_needs_a_chamber(tmp_path: Path):

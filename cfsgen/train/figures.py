@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cfsgen.io import atomic_path
+from cfsgen.io import save_png
 
 __all__ = ["force_error_figure", "force_episodes_figure", "classify_episodes_figure", "history_figure"]
 
@@ -23,19 +23,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _save(fig, path: str | Path) -> Path:
-    """Write ``fig`` as PNG atomically (a finished file or none) and close it."""
-    path = Path(path)
-    try:
-        # a unique temporary name beside ``path``, removed on error; it ends
-        # in .tmp, so the format must be given
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=120, format="png")
-    finally:
-        _plt().close(fig)
-    return path
 
 
 def force_error_figure(true: np.ndarray, pred: np.ndarray, path: str | Path) -> Path:
@@ -59,7 +46,7 @@ def force_error_figure(true: np.ndarray, pred: np.ndarray, path: str | Path) -> 
         ax.set_aspect("equal")
         ax.set_title(f"{'ab'[k]}: absolute error of $f_{name}$")
     fig.suptitle("Force estimation on the test split")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def force_episodes_figure(
@@ -87,7 +74,7 @@ def force_episodes_figure(
                 ax.set_title(f"test episode {ep}")
         axes[1, j].set_xlabel("frame")
     axes[0, 0].legend()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def classify_episodes_figure(
@@ -112,7 +99,7 @@ def classify_episodes_figure(
         axes[1, j].plot(t, prob[sel][order], "k.-")
         axes[1, j].axhline(0.5, color="grey", ls="--", lw=0.8)
         axes[1, j].set(ylim=(-0.05, 1.05), xlabel="frame", ylabel="P(twist_bend)")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def history_figure(epoch: np.ndarray, train_loss: np.ndarray, val_loss: np.ndarray, best_epoch: int, path: str | Path) -> Path:
@@ -124,4 +111,4 @@ def history_figure(epoch: np.ndarray, train_loss: np.ndarray, val_loss: np.ndarr
     ax.axvline(best_epoch, color="k", ls=":", lw=0.8, label=f"kept (epoch {best_epoch})")
     ax.set(xlabel="epoch", ylabel="loss")
     ax.legend()
-    return _save(fig, path)
+    return save_png(fig, path)
