@@ -120,21 +120,17 @@ def sim(
     out = out or Path(f"{sc.name}-{ld.family}.nc")
     if out.exists() and out.is_dir():
         fail(f"--out {out} is a directory")
+    from cfsgen.io import probe_writable
+
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        probe = out.parent / f".{out.name}.probe"
-        probe.write_text("")
-        probe.unlink()
+        probe_writable(out.parent)
     except OSError as err:
         fail(f"--out {out}: cannot write there ({err.strerror})")
     if vtk is not None:
         if vtk.exists() and not vtk.is_dir():
             fail(f"--vtk {vtk} exists and is not a folder")
         try:
-            vtk.mkdir(parents=True, exist_ok=True)
-            probe = vtk / ".cfs-sim.probe"
-            probe.write_text("")
-            probe.unlink()
+            probe_writable(vtk)
         except OSError as err:
             fail(f"--vtk {vtk}: cannot write there ({err.strerror})")
 

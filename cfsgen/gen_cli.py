@@ -19,12 +19,12 @@ with their stored splits (force estimation and classification) to DIR.
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import typer
+
+from cfsgen.io import probe_writable
 
 __all__ = ["gen_app", "split_app", "InputError", "check_inputs"]
 
@@ -74,10 +74,7 @@ def _check_writable(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise InputError(f"--out: {out} exists and is not a folder")
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=out, prefix=".cfs-gen-write-test.")
-        os.close(fd)
-        os.unlink(probe)
+        probe_writable(out)
     except OSError as err:
         raise InputError(f"--out: cannot write to {out}: {err.strerror or err}") from None
 

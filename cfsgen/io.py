@@ -9,7 +9,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "atomic_write_text", "write_json", "save_png", "cached_array"]
+__all__ = ["atomic_path", "atomic_write_text", "write_json", "save_png", "probe_writable", "cached_array"]
 
 
 @contextmanager
@@ -39,6 +39,21 @@ def atomic_path(target: str | Path, suffix: str = "") -> Iterator[Path]:
 def atomic_write_text(target: str | Path, text: str) -> None:
     with atomic_path(target) as tmp:
         tmp.write_text(text)
+
+
+def probe_writable(folder: str | Path) -> None:
+    """Make ``folder`` if needed and create and remove a file in it: OSError if it cannot be written.
+
+    For checking an output location before any work starts.
+    """
+    import os
+    import tempfile
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, probe = tempfile.mkstemp(dir=folder, prefix=".cfsgen-write-test.")
+    os.close(fd)
+    os.unlink(probe)
 
 
 def save_png(fig, target: str | Path, dpi: int = 120) -> Path:
