@@ -123,8 +123,8 @@ def level_for_h(h: float, name: str = "custom", chamber: bool = False, **grid_ov
         edge_refine=(0.2 * h, 0.5 * h),
         corner_refine=(0.08 * h, 0.24 * h),
         first_air=0.16 * h,
-        growth=1.6,
-        max_air=1.0,
+        growth=LEGACY_AIR_SHELLS["growth"],  # the family's shells; the arm's draft .. finest refine them
+        max_air=LEGACY_AIR_SHELLS["max_air"],
         outer=3.0 if not chamber else 1.0,
     )
     if grid_overrides:
