@@ -187,7 +187,8 @@ def summary_table(ds, wall: float) -> str:
 @bench_app.command("mechanics")
 def bench_mechanics(
     levels: str = typer.Option(
-        "0,1,2,3", help="Comma-separated mechanics levels (2) or cell counts across x along (3x10); the last is the reference."
+        "0,1,2,3", help="Comma-separated mechanics levels (2) or cell counts across x along (3x10), uniform, or graded "
+        "towards a chamber's edges with a suffix gN (actuator: 0g3, the default); the last is the reference."
     ),
     scene: str = typer.Option("arm", help="arm (bending, twist_bend, twist_elongate) or actuator (inflation)."),
     es_level: str = typer.Option("h20-sparse-coarsened", "--es-level", help="Electrostatics level of the calibrated readouts; 'none' skips them."),

@@ -24,8 +24,10 @@ cheapest discretisation (fewest dofs) within 0.5 % on every output of every
 example.  Discretisations are mechanics levels (``2``) or explicit cell
 counts (``3x10``: cells across the section x cells along the body; for
 chamber bodies cells through each wall x cells along z, see
-:func:`cfsgen.solvers.mesh.mechanics_cells`).  ``cfs-bench mechanics``
-prints the tables and writes JSON.
+:func:`cfsgen.solvers.mesh.mechanics_cells`), either with a suffix ``gN``
+that grades a chamber body's cells towards the chamber's edges in N
+halvings (``0g3``; ``Discretisation.corner_grading``).  ``cfs-bench
+mechanics`` prints the tables and writes JSON.
 """
 
 from __future__ import annotations
@@ -63,22 +65,29 @@ class Candidate:
 
 
 def parse_candidates(text: str, scene: Scene) -> list[Candidate]:
-    """Candidates from ``"0,1,3x10,2"``: integers are levels, ``AxB`` explicit cell counts.
+    """Candidates from ``"0,1,3x10,2,0g3"``: integers are levels, ``AxB`` explicit cell counts.
 
-    Raises ``ValueError`` naming the bad token (before any work starts).
+    A suffix ``gN`` (chamber bodies) grades the cells towards the chamber's
+    edges in N halvings (``Discretisation.corner_grading``); without it a
+    candidate is uniform, whatever the scene's default.  Raises
+    ``ValueError`` naming the bad token (before any work starts).
     """
     out = []
     base = scene.discretisation
     for tok in (t.strip() for t in text.split(",")):
         try:
-            if "x" in tok:
-                a, b = (int(v) for v in tok.split("x"))
+            mesh, _, grading = tok.partition("g")
+            if "x" in mesh:
+                a, b = (int(v) for v in mesh.split("x"))
                 upd = {"cells_xy": a, "cells_z": b}
             else:
-                upd = {"level": int(tok), "cells_xy": None, "cells_z": None}
+                upd = {"level": int(mesh), "cells_xy": None, "cells_z": None}
+            upd["corner_grading"] = int(grading) if grading else 0
             disc = Discretisation.model_validate(base.model_dump() | upd)
+            scene.model_validate(scene.model_dump() | {"discretisation": disc.model_dump()})
         except (ValueError, TypeError) as err:
-            raise ValueError(f"{tok!r}: expected a level (e.g. 2) or cells across x along (e.g. 3x10) ({err})") from None
+            raise ValueError(f"{tok!r}: expected a level (e.g. 2) or cells across x along (e.g. 3x10), "
+                             f"optionally graded towards a chamber's edges (e.g. 0g3) ({err})") from None
         out.append(Candidate(tok, disc))
     if len(out) < 2:
         raise ValueError("give at least two discretisations: the last is the reference")
@@ -132,6 +141,7 @@ def _run_one(scene: Scene, cand: Candidate, load, c_frames, es_level: str | None
         "level": cand.disc.level,
         "cells_xy": cand.disc.cells_xy,
         "cells_z": cand.disc.cells_z,
+        "corner_grading": cand.disc.corner_grading,
         "cells": int(mech.field.n_cells),
         "dofs": int(mech.n_dofs),
         "median_frame_ms": 1e3 * float(np.median([r.time_s for r in loaded])),
@@ -257,7 +267,7 @@ def run(
 
 
 def _same_mesh(a: Discretisation, b: Discretisation) -> bool:
-    return (a.level, a.cells_xy, a.cells_z) == (b.level, b.cells_xy, b.cells_z)
+    return (a.level, a.cells_xy, a.cells_z, a.corner_grading) == (b.level, b.cells_xy, b.cells_z, b.corner_grading)
 
 
 def _pct(x: float | None) -> str:

@@ -237,6 +237,15 @@ class Discretisation(Frozen):
     # beyond them a mesh only fails on memory, after the work has started
     cells_xy: int | None = Field(None, ge=1, le=12)
     cells_z: int | None = Field(None, ge=1, le=120)
+    # Chamber bodies only.  Upper bound (our choice): 2^-6 of the in-plane size
+    # is already below a tenth of the wall's cells at every preset.
+    corner_grading: int = Field(
+        0,
+        ge=0,
+        le=6,
+        description="chamber bodies: geometric cells (ratio 2) by which the in-plane size halves towards "
+        "each inner edge of the chamber, where the walls meet (0: uniform)",
+    )
     quadrature_order: int = Field(5, ge=3, le=9, description="exact polynomial degree")
     # Our choice, measured: see BENCHMARKS.md ("Actuator mechanics: selective
     # reduced integration").  Only laws with an isochoric/volumetric split (Ogden) are
@@ -303,6 +312,8 @@ class Scene(Frozen):
     def _electrodes_on_faces(self) -> "Scene":
         if "inflation" in self.families and self.geometry.chamber is None:
             raise ValueError("families: 'inflation' needs geometry.chamber (a closed chamber to pressurise)")
+        if self.discretisation.corner_grading and self.geometry.chamber is None:
+            raise ValueError("discretisation.corner_grading: grades towards a chamber's edges, and geometry.chamber is not set")
         if self.electrodes and not self.layers:
             raise ValueError("layers: the scene has electrodes but no layer, so no readouts")
         lo, hi = self.geometry.body.lo, self.geometry.body.hi

@@ -44,7 +44,9 @@ def compute_all() -> dict:
     for name, level, es_level in SHIPPED_CASES:
         r = shipped_scene(name, level, es_level)
         sc, names = r.scene, cache_names(r.scene, r.es_level)
-        what = f"{name}, mechanics level {sc.discretisation.level}, electrostatics level {sc.discretisation.electrostatics_level}"
+        d = sc.discretisation
+        graded = f" graded in {d.corner_grading} halvings" if d.corner_grading else ""
+        what = f"{name}, mechanics level {d.level}{graded}, electrostatics level {d.electrostatics_level}"
         C = rest_capacitances(sc, r.es_level, use_cache=False)
         entries[names["fem"]] = {"what": f"finite element rest readouts: {what}", "C_F": C.tolist()}
         if sc.discretisation.rest_anchor == "bem" and names["bem"] not in entries:

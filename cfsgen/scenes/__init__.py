@@ -126,6 +126,14 @@ def actuator() -> Scene:
         electrodes=tuple(electrodes),
         layers=((1, 2, 3, 4), (5, 6, 7, 8)),
         families=("inflation",),
+        # Our choice, measured by cfs-bench mechanics --scene actuator (every
+        # recorded output against a finer graded mesh; BENCHMARKS.md, "Actuator
+        # mechanics: graded towards the chamber's edges"): the walls meet at
+        # re-entrant edges where the stresses are singular, so level 0's cells,
+        # graded there in three halvings (1.5 mm at the edges, 12 mm between),
+        # read the gauge pressure about five times closer than uniform level 0
+        # and closer than uniform level 1, at fewer unknowns than level 1.
+        discretisation=Discretisation(level=0, corner_grading=3),
     )
 
 

@@ -105,6 +105,49 @@ def _chamber_breaks(lo: float, hi: float, clo: float, chi: float, h_wall: float)
     return out
 
 
+def _doubling(room: float, h_min: float, h_max: float) -> list[float]:
+    """Cell sizes from ``min(h_min, h_max)``, doubling up to ``h_max``, while half a next cell fits in ``room``."""
+    sizes, at, size = [], 0.0, min(h_min, h_max)
+    while size < h_max and at + 1.5 * size <= room + _TOL:
+        sizes.append(size)
+        at += size
+        size = min(2 * size, h_max)
+    return sizes
+
+
+def _equal_cells(length: float, h_max: float, neighbour: float) -> int:
+    """How many equal cells fill ``length``: none above ``h_max`` nor above twice ``neighbour``."""
+    return max(1, int(np.ceil(length / h_max - 1e-9)), int(np.ceil(length / (2 * neighbour) - 1e-9)))
+
+
+def _graded_breaks(lo: float, hi: float, clo: float, chi: float, h_min: float, h_wall: float, h_span: float) -> list[float]:
+    """Nodes of one axis through a chamber's walls and span, graded towards the chamber faces ``clo``, ``chi``.
+
+    On both sides of each face, into the wall (cells up to ``h_wall``) and
+    into the chamber's span (up to ``h_span``), the cells double from
+    ``h_min``; the rest of each wall and the span's middle are split into
+    equal cells no larger than those sizes and at most twice their graded
+    neighbours, so that no two neighbouring cells differ by more than 2x.
+    Why: the walls meet at the chamber's inner edges, re-entrant edges whose
+    stresses are singular, and cells that do not shrink towards them in every
+    direction converge slowly (BENCHMARKS.md, "Actuator mechanics: graded
+    towards the chamber's edges").
+    """
+    out = [lo, clo, chi, hi]
+    for face, outer in ((clo, lo), (chi, hi)):  # the walls, from the chamber face outwards
+        sign = np.sign(outer - face)
+        sizes = _doubling(abs(outer - face), h_min, h_wall)
+        at = np.cumsum([0.0] + sizes)
+        n = _equal_cells(abs(outer - face) - at[-1], h_wall, sizes[-1] if sizes else h_wall)
+        out += [face + sign * a for a in at[1:]] + list(np.linspace(face + sign * at[-1], outer, n + 1)[1:-1])
+    sizes = _doubling(0.5 * (chi - clo), h_min, h_span)  # the span, from both faces inwards
+    at = np.cumsum([0.0] + sizes)
+    out += [clo + a for a in at[1:]] + [chi - a for a in at[1:]]
+    n = _equal_cells(chi - clo - 2 * at[-1], h_span, sizes[-1] if sizes else h_span)
+    out += list(np.linspace(clo + at[-1], chi - at[-1], n + 1)[1:-1])
+    return out
+
+
 def body_mesh(scene: Scene, disc: Discretisation | None = None, align_electrodes: bool = False) -> BodyMesh:
     """The structured hexahedral mesh of ``scene``'s body.
 
@@ -124,7 +167,12 @@ def body_mesh(scene: Scene, disc: Discretisation | None = None, align_electrodes
     breaks: list[list[float]] = [[lo[k], hi[k]] for k in range(3)]
     if g.chamber is not None:
         for k in range(3):
-            breaks[k] += _chamber_breaks(lo[k], hi[k], g.chamber.lo[k], g.chamber.hi[k], h["h_wall"])
+            grading = (disc or scene.discretisation).corner_grading
+            if grading:
+                h_span = h[("h_x", "h_y", "h_z")[k]]
+                breaks[k] += _graded_breaks(lo[k], hi[k], g.chamber.lo[k], g.chamber.hi[k], h_span / 2**grading, h["h_wall"], h_span)
+            else:
+                breaks[k] += _chamber_breaks(lo[k], hi[k], g.chamber.lo[k], g.chamber.hi[k], h["h_wall"])
     if align_electrodes:
         for place in scene.electrode_placements():
             breaks[place.s_axis] += list(place.s)

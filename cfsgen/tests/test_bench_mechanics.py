@@ -48,6 +48,19 @@ def test_candidates_are_levels_or_cell_counts():
             bm.parse_candidates(bad, arm())
 
 
+def test_candidates_may_be_graded_towards_a_chamber_and_are_uniform_otherwise():
+    """``0g3`` grades the actuator's level 0 in three halvings; a bare level is uniform
+    even though the actuator's own default is graded; the arm has no chamber to grade."""
+    from cfsgen.scenes import actuator
+
+    c = bm.parse_candidates("0,0g3,2x11g4", actuator())
+    assert [(x.disc.level, x.disc.cells_xy, x.disc.cells_z, x.disc.corner_grading) for x in c] == [
+        (0, None, None, 0), (0, None, None, 3), (0, 2, 11, 4)]
+    assert bm._same_mesh(c[1].disc, actuator().discretisation) and not bm._same_mesh(c[0].disc, actuator().discretisation)
+    with pytest.raises(ValueError, match="corner_grading"):
+        bm.parse_candidates("1,2g3", arm())
+
+
 @pytest.mark.parametrize(
     "args, message",
     [

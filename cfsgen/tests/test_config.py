@@ -68,9 +68,12 @@ def test_builtin_scenes_are_valid_and_hash_stably():
     # pinned: stored shards, manifests and the rest-state cache are keyed by these
     # digests, so a renamed field or a changed default marks every one of them stale.
     # Change them only on purpose, together with the change that moves them.
-    # (the electrostatics presets' rename moved both once: BENCHMARKS.md, "Level names")
-    assert config_hash(arm()) == "913271e6c396bd37"  # mechanics level 2 (at level 1 it was 6f1845d44c8a7988)
-    assert config_hash(actuator()) == "1e42374b407a688b"
+    # (the electrostatics presets' rename moved both once: BENCHMARKS.md, "Level names";
+    # the field Discretisation.corner_grading moved both again, and the actuator's
+    # graded default with it: BENCHMARKS.md, "Actuator mechanics: graded towards the
+    # chamber's edges")
+    assert config_hash(arm()) == "97824d8bb4264758"  # mechanics level 2, no grading
+    assert config_hash(actuator()) == "361e1303275969eb"  # level 0 graded in 3 halvings
     assert len(arm().readout_pairs()) == 24 and len(actuator().readout_pairs()) == 12
     assert arm().readout_pairs()[:6] == [(1, 1, 2), (1, 1, 3), (1, 1, 4), (1, 2, 3), (1, 2, 4), (1, 3, 4)]
     # the actuator's Ogden model is nearly incompressible, as docs/scenes.md asks

@@ -124,22 +124,35 @@ def test_symmetric_declaration_refuted_falls_back_to_lu(caplog):
 
 
 @requires_pardiso
-def test_arm_tangents_are_factorised_as_symmetric_and_the_actuator_s_are_not():
-    """The physics decides: the arm (dead loads, SVK) gets the symmetric mode, and its
-    frame is the same as with SuperLU; the actuator (follower pressure) keeps LU."""
-    from cfsgen.config import Bending, Discretisation
+def test_arm_and_actuator_tangents_are_factorised_as_symmetric():
+    """The physics decides: dead loads on the arm (SVK) and a uniform pressure on
+    the actuator's closed chamber (Ogden, gas law) are conservative, so both
+    tangents pass the symmetry check of the first matrix and get the symmetric
+    mode, and their frames are the same as with SuperLU."""
+    from cfsgen.config import Bending, Discretisation, Inflation
     from cfsgen.scenes import actuator, arm
     from cfsgen.solvers.mechanics import Mechanics
     from cfsgen.solvers.pardiso import SYMMETRIC_INDEFINITE
 
     sc = arm().model_copy(update={"discretisation": Discretisation(level=0)})
     mech = Mechanics(sc)
-    assert mech.factorize.symmetric and not Mechanics(actuator()).factorize.symmetric
+    assert mech.factorize.symmetric
     rec = list(mech.episode(Bending(frames=2)))[-1]
     assert mech.factorize._pardiso.mtype == SYMMETRIC_INDEFINITE
     ref = list(Mechanics(sc, factorize=linear.splu_factorize).episode(Bending(frames=2)))[-1]
     # both converge to Newton's tolerance (1e-9 of the load): the tips agree far below it
     np.testing.assert_allclose(rec.tip_displacement, ref.tip_displacement, rtol=1e-9)
+
+    sc = actuator().model_copy(update={"discretisation": Discretisation(level=0)})
+    mech = Mechanics(sc)
+    rec = list(mech.episode(Inflation(frames=2)))[-1]
+    assert mech.factorize._pardiso.mtype == SYMMETRIC_INDEFINITE
+    ref = list(Mechanics(sc, factorize=linear.splu_factorize).episode(Inflation(frames=2)))[-1]
+    # the gauge pressure is a small difference of two volumes (admitted air and
+    # chamber), so it keeps fewer digits of Newton's tolerance than the volume:
+    # 1e-9 of it is still far below the level's discretisation error (percent)
+    assert rec.pressure == pytest.approx(ref.pressure, rel=1e-9)
+    assert rec.chamber_volume == pytest.approx(ref.chamber_volume, rel=1e-12)
 
 
 def test_superlu_is_bit_for_bit_what_each_caller_computed_before():

@@ -221,7 +221,7 @@ def test_mechanics_switch():
     used for SVK (the arm) or neo-Hookean, whatever the flag says."""
     sc = actuator()
     on = Mechanics(sc)
-    off = Mechanics(sc, Discretisation(selective_reduced_integration=False))
+    off = Mechanics(sc, sc.discretisation.model_copy(update={"selective_reduced_integration": False}))
     assert on.selective_reduced_integration and not off.selective_reduced_integration
     assert on.field_reduced.w.shape == (on.field.n_cells, 8)
     u = _random_u(on.field, np.random.default_rng(3), scale=0.0) * 1e-2  # affine, J != 1

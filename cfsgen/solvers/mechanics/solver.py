@@ -82,10 +82,13 @@ class Mechanics:
     def __init__(self, scene: Scene, disc: Discretisation | None = None, factorize=None):
         self.scene = scene
         self.disc = disc or scene.discretisation
-        # Without a chamber every load is dead or prescribed and every law
-        # hyperelastic, so the tangents are symmetric and Pardiso factorises them
-        # faster as such (BENCHMARKS.md, "Throughput"); a follower pressure is not.
-        self.factorize = factorize or default_factorizer(symmetric=scene.geometry.chamber is None)
+        # Every law is hyperelastic and every load dead, prescribed or a uniform
+        # pressure on a closed chamber (conservative: its load stiffness is
+        # symmetric), so the tangents are symmetric and Pardiso factorises them
+        # faster as such (BENCHMARKS.md, "Throughput" and "Actuator mechanics:
+        # where its time goes"); the factorizer checks the first matrix of each
+        # pattern and falls back to LU if it is not.
+        self.factorize = factorize or default_factorizer(symmetric=True)
         self.body: BodyMesh = body_mesh(scene, self.disc)
         q = self.disc.quadrature_order
         # the whole law, for point evaluations; cell forces go through self.solid
