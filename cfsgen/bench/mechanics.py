@@ -212,6 +212,34 @@ def _errors(rows: list[dict]) -> None:
         r["err_worst"] = max(r["err"].values())
 
 
+def grading_sequence(cands: list[Candidate]) -> bool:
+    """Whether the last three candidates are one mesh graded in N, N+1 and N+2 halvings (N >= 1)."""
+    if len(cands) < 3:
+        return False
+    a, b, c = (x.disc for x in cands[-3:])
+    same = all(_same_mesh(x.model_copy(update={"corner_grading": 0}), a.model_copy(update={"corner_grading": 0})) for x in (b, c))
+    return same and a.corner_grading >= 1 and (b.corner_grading, c.corner_grading) == (a.corner_grading + 1, a.corner_grading + 2)
+
+
+def reference_error(rows: list[dict]) -> dict[str, dict]:
+    """The reference's own error per output, from the two rows before it, when they converge geometrically.
+
+    If the last three rows refine one parameter by equal steps (the corner
+    gradings of :func:`grading_sequence`) and each output's error falls as
+    q^step, their errors e1 and e2 against the reference give q = r / (1 - r)
+    with r = e2 / e1, and the reference's own error e2 q / (1 - q), in the
+    same normalisation.  Returns ``{output: {"q": q, "error": estimate}}``;
+    ``q`` outside (0, 1) (no geometric convergence seen) gives error None.
+    """
+    out = {}
+    for k, e1 in rows[-3]["err"].items():
+        e2 = rows[-2]["err"][k]
+        r = e2 / e1 if e1 > 0 else float("nan")
+        q = r / (1 - r) if 0 < r < 0.5 else float("nan")
+        out[k] = {"q": q, "error": e2 * q / (1 - q) if 0 < q < 1 else None}
+    return out
+
+
 def run(
     scene_name: str = "arm",
     candidates: str = "0,1,2,3,4",
@@ -232,6 +260,7 @@ def run(
     cands = parse_candidates(candidates, scene)
     examples = tuple(examples or EXAMPLES[scene_name])
     per_example = {}
+    ref_err: dict[str, dict] = {}
     c_frames = {}
     for family in examples:
         load = FAMILIES[family]() if frames is None else FAMILIES[family](frames=frames)
@@ -243,11 +272,16 @@ def run(
         ]
         _errors(rows)
         per_example[family] = rows
+        if grading_sequence(cands):
+            ref_err[family] = reference_error(rows)
     # the cheapest (fewest dofs) candidate below the reference within the tolerance on every example
     n_c = len(cands)
     worst = [max(per_example[f][i]["err_worst"] for f in examples) for i in range(n_c)]
     passing = [i for i in range(n_c - 1) if worst[i] <= TOLERANCE]
     chosen = min(passing, key=lambda i: per_example[examples[0]][i]["dofs"]) if passing else None
+    # the check needs a reference whose own error is below half the tolerance
+    unchecked = sorted({f"{f}: {k}" for f, est in ref_err.items() for k, v in est.items()
+                        if v["error"] is None or v["error"] > TOLERANCE / 2})
     default = scene.discretisation
     default_label = next((c.label for c in cands if _same_mesh(c.disc, default)), None)
     return {
@@ -261,6 +295,8 @@ def run(
         "rows": per_example,
         "worst_over_examples": dict(zip((c.label for c in cands), worst)),
         "cheapest_within_tolerance": None if chosen is None else cands[chosen].label,
+        "reference_error": ref_err,
+        "reference_too_coarse_for": unchecked,
         "scene_default": default_label,
         "tolerance_rel": TOLERANCE,
     }
@@ -299,6 +335,12 @@ def format_table(res: dict) -> str:
                 + " | ".join(_pct(r["err"][k]) for k in keys)
                 + f" | {_pct(r['err_worst'])} |"
             )
+        est = res.get("reference_error", {}).get(family)
+        if est:
+            parts = ", ".join(f"{OUTPUTS[k][0]} {_pct(v['error'])} (q {v['q']:.2f})" if v["error"] is not None
+                              else f"{OUTPUTS[k][0]} not estimable (no geometric convergence)" for k, v in est.items())
+            out += ["", f"the reference's own error, from the last two gradings' errors falling by q per halving "
+                        f"(the other cell sizes are not refined, so this is a lower bound): {parts}"]
         out.append("")
     worst = ", ".join(f"{k}: {_pct(v)}" for k, v in res["worst_over_examples"].items())
     out.append(f"worst error over outputs and examples: {worst}")
@@ -306,4 +348,7 @@ def format_table(res: dict) -> str:
         f"cheapest (fewest dofs) within {100 * res['tolerance_rel']:.1f} % of the reference on every output of every example: "
         f"{res['cheapest_within_tolerance'] or 'none'}"
     )
+    if res.get("reference_too_coarse_for"):
+        out.append(f"but the reference's own error is not below half the tolerance ({50 * res['tolerance_rel']:.2f} %) on "
+                   f"{', '.join(res['reference_too_coarse_for'])}: that choice is not checked there")
     return "\n".join(out)

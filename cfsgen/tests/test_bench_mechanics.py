@@ -102,3 +102,21 @@ def test_rows_of_an_earlier_run_are_reused_only_for_the_same_mesh_and_episode():
     assert bm._reusable(prev, scene, cand[1], load, None) is None  # no calibrated readouts then
     assert bm._reusable(prev, scene, cand[1], TwistElongate(d=5e-3), "h20-sparse-coarsened") is None  # another episode
     assert bm._reusable(dict(prev, rows={"twist_elongate": [dict(row, cells=80)]}), scene, cand[1], load, "h20-sparse-coarsened") is None
+
+
+def test_reference_error_from_a_geometric_sequence_of_gradings():
+    """Errors of x_i = x_inf + A q^i against the finest of three: the estimate recovers q
+    and the finest row's own error exactly; a sequence that does not shrink is not estimable."""
+    from cfsgen.scenes import actuator
+
+    q, x_inf, A = 0.45, 100.0, 8.0
+    x = [x_inf + A * q**i for i in (3, 4, 5)]
+    rows = [{"err": {"pressure": abs(v - x[-1]) / x[-1]}} for v in x]
+    est = bm.reference_error(rows)["pressure"]
+    assert est["q"] == pytest.approx(q, rel=1e-12)
+    assert est["error"] == pytest.approx((x[-1] - x_inf) / x[-1], rel=1e-12)
+    flat = [{"err": {"pressure": e}} for e in (0.01, 0.009, 0.0)]  # r = 0.9: no geometric convergence
+    assert bm.reference_error(flat)["pressure"]["error"] is None
+    assert bm.grading_sequence(bm.parse_candidates("0,0g2,0g3,0g4", actuator()))
+    assert not bm.grading_sequence(bm.parse_candidates("0g2,0g3,1g4", actuator()))
+    assert not bm.grading_sequence(bm.parse_candidates("0,0g1,0g3", actuator()))
