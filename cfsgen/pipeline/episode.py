@@ -132,6 +132,7 @@ def mechanics_dataset(scene: Scene, load, mech: Mechanics, frames: list[FrameRes
             "load_config": json.dumps(load.model_dump(mode="json"), sort_keys=True),
             "config_hash": config_hash(scene),
             "level": scene.discretisation.level,
+            "corner_grading": scene.discretisation.corner_grading,
             "mechanics_dofs": mech.n_dofs,
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }

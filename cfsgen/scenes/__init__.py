@@ -66,8 +66,9 @@ def arm() -> Scene:
 # pneumatic actuators (Ecoflex, Dragon Skin 10/20/30) Dragon Skin 30 is the
 # stiffest, with data to failure; the stiffer entries (SortaClear 40, RTV615)
 # are clear mould-making / potting grades.  Even so the default inflation
-# gives only 13 Pa (frame 1) .. 489 Pa (frame 20; mechanics level 0 with
-# selective reduced integration, 14 .. 566 Pa fully integrated): the admitted air, not the
+# gives only 13 Pa (frame 1) .. 489 Pa (frame 20; uniform mechanics level 0 with
+# selective reduced integration, 14 .. 566 Pa fully integrated; 12 .. 450 Pa on the
+# graded default mesh, about 442 Pa converged): the admitted air, not the
 # pressure, is prescribed, and the flat 3 mm walls are compliant in bending
 # (see cfsgen/solvers/flowcheck.py for what that means for skipping the flow).
 # The constants are OUR least-squares fit (we found no published Ogden table we

@@ -8,8 +8,9 @@ outputs, not here: ``cfs-bench skip --part flow`` (:mod:`cfsgen.bench.flowskip`)
 applies patterns of this bound's size to the chamber walls and compares
 their effect on every output with its discretisation error.  The ratio to
 the gauge pressure computed below (against 1e-3) is an earlier criterion,
-kept for information: the mass-controlled chamber reaches only 13-489 Pa,
-so it fails on every frame without saying whether any output notices.
+kept for information: the mass-controlled chamber reaches only 13-489 Pa
+(uniform mechanics level 0; 12-450 Pa on the graded default mesh), so it
+fails on every frame without saying whether any output notices.
 
 Terms (all in Pa; symbols: rho air density, mu its viscosity, nu = mu / rho,
 u the inlet's MEAN speed (docs/scenes.md: Q = u pi r^2), d = 2 r the inlet

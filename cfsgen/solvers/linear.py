@@ -135,10 +135,10 @@ def splu_factorize(A: sp.csr_matrix) -> Solve:
 class PardisoFactorizer:
     """MKL Pardiso, symbolic analysis kept per pattern.
 
-    Real non-symmetric (mtype 11) by default, safe for follower-pressure
-    tangents.  With ``symmetric=True`` the caller declares its matrices
-    symmetric (the physics makes them so: hyperelastic laws under dead or
-    prescribed loads); the first matrix of each pattern is checked, and
+    Real non-symmetric (mtype 11) by default, safe for any tangent.  With
+    ``symmetric=True`` the caller declares its matrices symmetric (the
+    physics makes them so: hyperelastic laws under dead or prescribed loads,
+    or a uniform pressure on a closed chamber); the first matrix of each pattern is checked, and
     only its upper triangle is factorised, as symmetric indefinite (mtype
     -2, Bunch-Kaufman, tangents near a limit point need not be definite).
     A declaration the check refutes falls back to mtype 11 with a warning.

@@ -2,8 +2,9 @@
 
 Both solvers of a frame re-factorise matrices whose pattern never changes:
 the electrostatic matrix on the reference mesh (symmetric positive definite)
-and the mechanics tangent on the body mesh (symmetric, possibly indefinite,
-non-symmetric with follower pressure).  Pardiso's phase 11 (fill-reducing
+and the mechanics tangent on the body mesh (symmetric, possibly indefinite;
+a follower pressure on a closed chamber keeps it symmetric, one on an open
+surface would not).  Pardiso's phase 11 (fill-reducing
 ordering and symbolic factorisation) therefore runs once per pattern and each
 new matrix only costs phase 22 (numerical factorisation), a small part of
 what ``pypardiso.PyPardisoSolver.factorize`` costs by redoing both on every

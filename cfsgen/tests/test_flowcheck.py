@@ -19,8 +19,9 @@ from cfsgen.solvers.flowcheck import GRAVITY, flow_check, shah_london_fre
 mm = 1e-3
 CHAMBER = actuator().geometry.chamber
 
-# Gauge pressures (Pa) of the default `actuator inflation`, mechanics level 0
-# with selective reduced integration (the default since it removes most of the
+# Gauge pressures (Pa) of the default `actuator inflation` on uniform mechanics
+# level 0 (the actuator's default mesh until it was graded towards the chamber's
+# edges: BENCHMARKS.md), with selective reduced integration (the default since it removes most of the
 # volumetric-locking excess of full integration: 19-25 % above the refined SRI
 # reference with full integration, 6-8 % with SRI; BENCHMARKS.md),
 # Dragon Skin 30 Ogden fit (cfsgen/scenes), frames 1..20.

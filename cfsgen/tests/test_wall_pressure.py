@@ -198,3 +198,15 @@ def test_range_bound_on_made_up_linear_parts():
             best = np.maximum(best, np.abs((c + np.array(v)) @ L))
     np.testing.assert_allclose(eff[[0, 1, 3, 4]], best[[0, 1, 5, 6]])
     assert np.all(eff <= np.concatenate([np.abs(L[:, :2]).sum(0), [np.linalg.norm(np.abs(L[:, 2:5]).sum(0))], np.abs(L[:, 5:]).sum(0)]) + 1e-15)
+
+
+def test_a_wall_pressure_that_differs_between_facets_gets_the_general_factorizer(mech):
+    """Only a uniform pressure on the closed chamber keeps the tangent symmetric: the
+    symmetric factorizer serves the episode's loads, a per-wall pattern the general one
+    (whatever was factorised before, since the symmetric one checks only its first matrix)."""
+    n_f = mech.chamber.facets.size
+    wall, _ = mech.chamber_walls
+    assert mech.factorizer_for(LoadState(pressure=100.0)) is mech.factorize
+    assert mech.factorizer_for(LoadState(pressure=100.0, wall_pressure=np.full(n_f, 30.0))) is mech.factorize
+    general = mech.factorizer_for(LoadState(pressure=100.0, wall_pressure=np.where(wall == 1, 300.0, 0.0)))
+    assert general is mech._general and not getattr(general, "symmetric", False)  # SuperLU without MKL: general

@@ -82,13 +82,17 @@ class Mechanics:
     def __init__(self, scene: Scene, disc: Discretisation | None = None, factorize=None):
         self.scene = scene
         self.disc = disc or scene.discretisation
-        # Every law is hyperelastic and every load dead, prescribed or a uniform
-        # pressure on a closed chamber (conservative: its load stiffness is
-        # symmetric), so the tangents are symmetric and Pardiso factorises them
-        # faster as such (BENCHMARKS.md, "Throughput" and "Actuator mechanics:
-        # where its time goes"); the factorizer checks the first matrix of each
-        # pattern and falls back to LU if it is not.
+        # Every law is hyperelastic and every episode's load dead, prescribed or
+        # a uniform pressure on a closed chamber (conservative: its load
+        # stiffness is symmetric), so the tangents are symmetric and Pardiso
+        # factorises them faster as such (BENCHMARKS.md, "Throughput" and
+        # "Actuator mechanics: where its time goes").  The factorizer checks
+        # only the first matrix of each pattern, so a load that breaks the
+        # symmetry later (a wall pressure that differs between facets, as the
+        # flow-skip study applies) gets a general factorizer of its own
+        # (:meth:`factorizer_for`).
         self.factorize = factorize or default_factorizer(symmetric=True)
+        self._general = None if factorize else default_factorizer(symmetric=False)
         self.body: BodyMesh = body_mesh(scene, self.disc)
         q = self.disc.quadrature_order
         # the whole law, for point evaluations; cell forces go through self.solid
@@ -184,7 +188,18 @@ class Mechanics:
         """
         if is_pressurised(load) and self.chamber_load is None:
             raise ValueError(f"scene {self.scene.name!r} has no chamber to pressurise")
-        return evaluator(self.solid, self.supports, self.chamber_load, self.factorize, load, cons)
+        return evaluator(self.solid, self.supports, self.chamber_load, self.factorizer_for(load), load, cons)
+
+    def factorizer_for(self, load: LoadState):
+        """The tangent's linear solver at ``load``: the symmetric one, or the general
+        one where a wall pressure that differs between facets makes the tangent
+        non-symmetric (its follower stiffness is symmetric only for a uniform
+        pressure on the closed chamber).  A factorizer given to the constructor
+        is used for every load."""
+        wall = load.wall_pressure
+        if self._general is None or wall is None or np.ptp(np.asarray(wall, dtype=float)) == 0:
+            return self.factorize
+        return self._general
 
     def solve_load(self, load: LoadState, q0: np.ndarray, cons: Constraints, **newton_opts) -> tuple[NewtonResult, dict]:
         """One Newton solve at ``load`` from ``q0`` (no sub-stepping); ``newton_opts`` go to
