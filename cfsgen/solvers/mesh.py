@@ -4,7 +4,9 @@ The body is a box, optionally hollowed by one box chamber (the actuator).  The
 mesh is a tensor grid whose lines pass through every breakpoint of the
 geometry (faces, chamber walls and, when asked, electrode edges), so that the
 clamp, the tip face, the chamber walls and every electrode are exact unions
-of mesh facets.  Cells inside the chamber are removed.
+of mesh facets.  Cells inside the chamber are removed.  A chamber body's
+cells may be graded towards the chamber's faces, and so towards its inner
+edges (``Discretisation.corner_grading``).
 
 Meshes are skfem :class:`~skfem.MeshHex` objects (trilinear geometry, exact for
 boxes); the solvers put quadratic (27-node) fields on them.
