@@ -16,7 +16,7 @@ from typing import Optional
 
 import typer
 
-from cfsgen.config import ES_LEVEL_NAMES, ConfigError
+from cfsgen.config import ES_LEVEL_NAMES, ConfigError, describe_mechanics
 from cfsgen.io import write_json
 
 log = logging.getLogger("cfsgen")
@@ -155,17 +155,13 @@ def _check_outputs(out: Path, vtk: Optional[Path]) -> None:
             fail(f"--vtk {vtk}: cannot write there ({err.strerror})")
 
 
-def _graded(halvings: int) -> str:
-    return f" graded towards the chamber's edges in {halvings} halvings" if halvings else ""
-
-
 def summary_table(ds, wall: float) -> str:
     """A short text summary of an episode dataset."""
     n = ds.sizes["frame"]
     mech_ms = 1e3 * statistics.median(ds["mechanics_time"].values.tolist())
     lines = [
         f"episode {ds.attrs['scene']}/{ds.attrs['family']}: {n} frames in {wall:.1f} s "
-        f"(mechanics level {ds.attrs['level']}{_graded(ds.attrs.get('corner_grading', 0))}, {ds.attrs['mechanics_dofs']} dofs)",
+        f"(mechanics {describe_mechanics(ds.attrs['level'], ds.attrs.get('corner_grading', 0))}, {ds.attrs['mechanics_dofs']} dofs)",
         f"  Newton iterations per frame: mean {ds['newton_iterations'].mean().item():.2f}, max {ds['newton_iterations'].max().item()};"
         f" frames that needed sub-steps: {int((ds['substeps'] > 1).sum())}; smallest det F {ds['min_jacobian'].min().item():.3f}",
     ]

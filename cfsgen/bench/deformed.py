@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cfsgen.bench.targets import DESCRIPTION, OF_LARGEST, calibrated_check
 from cfsgen.config import Bending, Inflation, TwistBend
 from cfsgen.io import write_json
 from cfsgen.scenes import actuator, arm
@@ -169,8 +170,6 @@ def score(res: dict) -> dict:
     solution's own uncertainty: the change between its two finest panel sets, as a multiple of
     the same tolerances (docs/scenes.md asks it to be below half of each target it checks).
     Works on a stored result too (``--rescore``)."""
-    from cfsgen.bench.targets import calibrated_check
-
     ref = res["bem"][-1]
     ref_c, C0 = np.array(ref["c"]), 1e-12 * np.array(ref["C_rest_pF"])  # anchored: both on the BEM rest value
     for row in res["fem"]:
@@ -210,8 +209,6 @@ def format_table(res: dict) -> str:
         out.append(f"| {r['level']}{fallback} | {r['dofs']} | {r['ms_per_frame']:.0f} | {100 * r['err_of_largest']:.2f} % | {r['readouts_within_2pc']}/{n} | "
                    f"{100 * r['err_per_readout_median']:.2f} % | {100 * r['err_per_readout_max']:.1f} % | {100 * r['err_anchored']:.3f} % |")
     if all("calibrated_target" in r for r in res["fem"]):
-        from cfsgen.bench.targets import DESCRIPTION, OF_LARGEST
-
         out += ["", f"{DESCRIPTION}; against the finest BEM set", "",
                 "| FEM level | readouts on target | tolerance floored at 0.1 fF | worst readout (x tolerance) | err c (of largest c) | both targets |",
                 "|---|---|---|---|---|---|"]

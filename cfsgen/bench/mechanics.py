@@ -216,9 +216,9 @@ def grading_sequence(cands: list[Candidate]) -> bool:
     """Whether the last three candidates are one mesh graded in N, N+1 and N+2 halvings (N >= 1)."""
     if len(cands) < 3:
         return False
-    a, b, c = (x.disc for x in cands[-3:])
-    same = all(_same_mesh(x.model_copy(update={"corner_grading": 0}), a.model_copy(update={"corner_grading": 0})) for x in (b, c))
-    return same and a.corner_grading >= 1 and (b.corner_grading, c.corner_grading) == (a.corner_grading + 1, a.corner_grading + 2)
+    keys = [_mesh_key(x.disc) for x in cands[-3:]]
+    ungraded, gradings = {k[:-1] for k in keys}, [k[-1] for k in keys]
+    return len(ungraded) == 1 and gradings[0] >= 1 and gradings == [gradings[0], gradings[0] + 1, gradings[0] + 2]
 
 
 def reference_error(rows: list[dict]) -> dict[str, dict]:
@@ -302,8 +302,13 @@ def run(
     }
 
 
+def _mesh_key(d: Discretisation) -> tuple:
+    """What sets a mechanics mesh (the grading last)."""
+    return (d.level, d.cells_xy, d.cells_z, d.corner_grading)
+
+
 def _same_mesh(a: Discretisation, b: Discretisation) -> bool:
-    return (a.level, a.cells_xy, a.cells_z, a.corner_grading) == (b.level, b.cells_xy, b.cells_z, b.corner_grading)
+    return _mesh_key(a) == _mesh_key(b)
 
 
 def _pct(x: float | None) -> str:

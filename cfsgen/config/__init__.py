@@ -38,6 +38,7 @@ from cfsgen.config.scene import (
     Scene,
     check_level_name,
     config_hash,
+    describe_mechanics,
     validate_scene,
 )
 

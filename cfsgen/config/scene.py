@@ -362,6 +362,12 @@ class Scene(Frozen):
         return out
 
 
+def describe_mechanics(level: int, corner_grading: int = 0) -> str:
+    """How summaries name a mechanics mesh: ``"level 0"``, or with its grading towards a chamber's edges."""
+    graded = f" graded towards the chamber's edges in {corner_grading} halvings" if corner_grading else ""
+    return f"level {level}{graded}"
+
+
 def _overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
     return min(a[1], b[1]) - max(a[0], b[0]) > 1e-12
 

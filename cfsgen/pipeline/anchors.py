@@ -12,6 +12,7 @@ import json
 import sys
 
 from cfsgen.anchors import SHIPPED_PATH, shipped
+from cfsgen.config import describe_mechanics
 
 __all__ = ["SHIPPED_CASES", "shipped", "shipped_scene", "cache_names", "compute_all", "main"]
 
@@ -45,8 +46,7 @@ def compute_all() -> dict:
         r = shipped_scene(name, level, es_level)
         sc, names = r.scene, cache_names(r.scene, r.es_level)
         d = sc.discretisation
-        graded = f" graded in {d.corner_grading} halvings" if d.corner_grading else ""
-        what = f"{name}, mechanics level {d.level}{graded}, electrostatics level {d.electrostatics_level}"
+        what = f"{name}, mechanics {describe_mechanics(d.level, d.corner_grading)}, electrostatics level {d.electrostatics_level}"
         C = rest_capacitances(sc, r.es_level, use_cache=False)
         entries[names["fem"]] = {"what": f"finite element rest readouts: {what}", "C_F": C.tolist()}
         if sc.discretisation.rest_anchor == "bem" and names["bem"] not in entries:

@@ -165,14 +165,15 @@ def body_mesh(scene: Scene, disc: Discretisation | None = None, align_electrodes
     """
     g = scene.geometry
     lo, hi = g.body.lo, g.body.hi
+    disc = disc or scene.discretisation
     h = mechanics_cells(scene, disc)
     breaks: list[list[float]] = [[lo[k], hi[k]] for k in range(3)]
     if g.chamber is not None:
         for k in range(3):
-            grading = (disc or scene.discretisation).corner_grading
-            if grading:
+            if disc.corner_grading:
                 h_span = h[("h_x", "h_y", "h_z")[k]]
-                breaks[k] += _graded_breaks(lo[k], hi[k], g.chamber.lo[k], g.chamber.hi[k], h_span / 2**grading, h["h_wall"], h_span)
+                breaks[k] += _graded_breaks(lo[k], hi[k], g.chamber.lo[k], g.chamber.hi[k], h_span / 2**disc.corner_grading,
+                                            h["h_wall"], h_span)
             else:
                 breaks[k] += _chamber_breaks(lo[k], hi[k], g.chamber.lo[k], g.chamber.hi[k], h["h_wall"])
     if align_electrodes:
