@@ -34,7 +34,7 @@ import os
 from contextlib import contextmanager
 from typing import Iterator
 
-__all__ = ["ENV", "WAIT_DEFAULTS", "available_cores", "default_threads", "resolve", "configure", "limited", "current"]
+__all__ = ["ENV", "WAIT_DEFAULTS", "available_cores", "default_threads", "resolve", "configure", "preserved", "limited", "current"]
 
 #: environment variable overriding the default thread count of a command
 ENV = "CFSGEN_THREADS"
@@ -131,6 +131,28 @@ def configure(threads: int | None = None, workers: int = 1) -> int:
     threadpool_limits(n)  # MKL, OpenBLAS and OpenMP runtimes loaded so far, for good
     _set_numba(n)
     return n
+
+
+@contextmanager
+def preserved() -> Iterator[None]:
+    """Run the block, then give every library back the thread count it had before.
+
+    :func:`configure` sets a process's counts for good, as a command's entry
+    point must; a process that runs entry points in-process (the test suite,
+    through typer's runner) uses this to keep them from changing what runs
+    after (a one-worker batch there matches worker processes only at their
+    counts).
+    """
+    import numba
+    from threadpoolctl import threadpool_limits
+
+    _load_libraries()
+    numba_before = numba.get_num_threads()
+    try:
+        with threadpool_limits(limits=None):  # records the counts, restores them on exit
+            yield
+    finally:
+        numba.set_num_threads(numba_before)
 
 
 @contextmanager

@@ -9,6 +9,16 @@ from cfsgen.config import Discretisation
 from cfsgen.scenes import arm
 
 
+@pytest.fixture(autouse=True)
+def _thread_counts_preserved():
+    """Tests that invoke cfs-bench or cfs-sim in-process run their configure(); the counts it sets
+    would otherwise carry into later tests (cfsgen.threads.preserved)."""
+    from cfsgen.threads import preserved
+
+    with preserved():
+        yield
+
+
 @pytest.fixture(scope="session")
 def arm_scene():
     return arm()
