@@ -3,7 +3,8 @@
 Importing the package sets two things of the process environment that the
 numerical libraries read once, when they start, unless the user set them:
 
-* idle OpenMP threads sleep instead of spinning (:data:`cfsgen.threads.WAIT_DEFAULTS`);
+* idle OpenMP and OpenBLAS threads sleep instead of spinning
+  (:data:`cfsgen.threads.WAIT_DEFAULTS`);
 * numba's on-disk cache of compiled kernels goes to ``<cache>/numba``
   (``$CFSGEN_CACHE`` or ``~/.cache/cfsgen``) when the installed package's
   folder is not writable, so a first run's compilation is kept.

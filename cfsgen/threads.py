@@ -19,9 +19,10 @@ cores they take the cores from one another, and from other jobs
   after (``cfs-gen``'s workers run one thread each, so W workers on N >= W
   cores never oversubscribe, and a dataset does not depend on the number of
   workers);
-* :data:`WAIT_DEFAULTS` make idle OpenMP threads sleep instead of spinning;
-  they are set by ``cfsgen/__init__.py`` before any of these libraries
-  starts (OpenMP runtimes read them once), unless the user set them.
+* :data:`WAIT_DEFAULTS` make idle OpenMP and OpenBLAS threads sleep instead
+  of spinning; they are set by ``cfsgen/__init__.py`` before any of these
+  libraries starts (each reads them once, when it loads), unless the user
+  set them.
 
 Pardiso's symbolic analysis belongs to the MKL thread count it was made
 with (:mod:`cfsgen.solvers.pardiso` redoes it when the count changed):
@@ -39,9 +40,16 @@ __all__ = ["ENV", "WAIT_DEFAULTS", "available_cores", "default_threads", "resolv
 #: environment variable overriding the default thread count of a command
 ENV = "CFSGEN_THREADS"
 
-#: OpenMP waiting policy: idle threads sleep at once.  GNU OpenMP (numba's
-#: ``omp`` layer) reads OMP_WAIT_POLICY, Intel OpenMP (MKL) KMP_BLOCKTIME.
-WAIT_DEFAULTS = {"OMP_WAIT_POLICY": "PASSIVE", "KMP_BLOCKTIME": "0"}
+#: Waiting policy: idle threads sleep at once.  GNU OpenMP (numba's ``omp``
+#: layer, and MKL when it runs on GNU OpenMP) reads OMP_WAIT_POLICY, Intel
+#: OpenMP (MKL's own runtime) KMP_BLOCKTIME.  OpenBLAS's pthreads builds
+#: (numpy's and scipy's wheels) read neither: their idle workers spin for
+#: 2**OPENBLAS_THREAD_TIMEOUT cycles (2**28 by default, about 0.1 s, as long
+#: as a mechanics frame) after every threaded BLAS call, and the
+#: electrostatics' dense products left one spinning through the next
+#: mechanics frame, taking its second core (BENCHMARKS.md, "Threads");
+#: 4 is OpenBLAS's smallest value.
+WAIT_DEFAULTS = {"OMP_WAIT_POLICY": "PASSIVE", "KMP_BLOCKTIME": "0", "OPENBLAS_THREAD_TIMEOUT": "4"}
 
 #: variables read by libraries that are first loaded inside :func:`limited`
 _COUNT_VARS = ("MKL_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
