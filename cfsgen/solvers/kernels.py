@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from cfsgen.solvers.tensor3 import cofactor
+from cfsgen.solvers.tensor3 import cofactor, det
 
 __all__ = [
     "element_forces",
@@ -83,6 +83,7 @@ def element_forces(u, conn, dNdX, w, law, params, want_tangent):
     for e in prange(n_cells):
         ue = _gather(u, conn[e])
         S = np.empty((3, 3))
+        P = np.empty((3, 3))
         D = np.empty((3, 3, 3, 3))
         A = np.empty((3, 3, 3, 3))
         B = np.empty((27, 3, 3, 3))
@@ -90,12 +91,14 @@ def element_forces(u, conn, dNdX, w, law, params, want_tangent):
         for q in range(n_qp):
             dN = dNdX[e, q]
             F = _deformation_gradient(ue, dN)
-            J = np.linalg.det(F)
+            J = det(F)
             jmin = min(jmin, J)
             W = law(F, params, S, D)
             wq = w[e, q]
             energy[e] += W * wq
-            P = F @ S
+            for i in range(3):  # P = F S, written out: numba's @ is a BLAS call per point
+                for K in range(3):
+                    P[i, K] = F[i, 0] * S[0, K] + F[i, 1] * S[1, K] + F[i, 2] * S[2, K]
             for a in range(27):
                 for i in range(3):
                     s = 0.0

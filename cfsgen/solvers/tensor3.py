@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["cofactor"]
+__all__ = ["cofactor", "det"]
 
 
 @njit(cache=True)
@@ -19,3 +19,17 @@ def cofactor(F):
         cof[1, J] = F[2, J1] * F[0, J2] - F[0, J1] * F[2, J2]
         cof[2, J] = F[0, J1] * F[1, J2] - F[1, J1] * F[0, J2]
     return cof
+
+
+@njit(cache=True)
+def det(F):
+    """det F by the rule of Sarrus.
+
+    For the kernels' 3 x 3 matrices instead of ``np.linalg.det``, which numba
+    implements with LAPACK's LU (a copy to Fortran order, a finiteness check
+    and a library call per quadrature point) and which took about 4 s of a
+    first run's compilation (BENCHMARKS.md, "First run").
+    """
+    return (F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
+            - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
+            + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]))

@@ -222,3 +222,16 @@ def test_element_forces_carry_no_moment(field, rng, name):
     # and the reference positions do not balance it (the check sees the moment arm)
     M0 = np.cross(field.X[field.conn], f).sum(axis=1)
     assert np.linalg.norm(M0, axis=1).max() > 1e-6 * scale.max()
+
+
+def test_closed_form_determinant_matches_numpy(rng):
+    """tensor3.det (Sarrus) against LAPACK's, on general, near-singular and inverted matrices."""
+    from cfsgen.solvers.tensor3 import det
+
+    mats = [np.eye(3) + 0.5 * rng.normal(size=(3, 3)) for _ in range(200)]
+    mats.append(np.diag([1.0, 1.0, 1e-12]))  # near-singular
+    mats.append(np.diag([1.0, 1.0, -1.0]) @ rotation(np.array([0.3, -0.2, 0.9]), 1.1))  # inverted: det -1
+    for F in mats:
+        ref = np.linalg.det(F)
+        # both are rounding-level approximations of one product of three O(1) factors
+        assert abs(det(F) - ref) <= 1e-14 * max(1.0, np.abs(F).max() ** 3)

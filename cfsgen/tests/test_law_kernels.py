@@ -24,8 +24,18 @@ def _laws():
 
 @pytest.mark.parametrize("name,law", _laws(), ids=[n for n, _ in _laws()])
 def test_specialised_kernel_equals_generic(name, law):
-    """Same compiled loop with the law fixed as a global instead of passed as an
-    argument: forces, tangents, energies and min det F must agree bit for bit."""
+    """Same loop with the law fixed as a global instead of passed as an
+    argument: forces, tangents, energies and min det F must agree to rounding.
+
+    Not bit for bit: the two are separate compilations, and at numba's
+    default optimisation level the specialised one evaluates the kernel's
+    written-out 3 x 3 products (det F, P = F S) with a different rounding in
+    a few cells (one unit in the last place of det F in 3 of 8 cells here;
+    with NUMBA_OPT=0 both agree bit for bit with the same arithmetic done in
+    Python floats).  A few units in the last place of each array's largest
+    entry bound that; a wrong specialisation (another law, a lost term)
+    differs by far more.
+    """
     fld = reference_field(_distorted_mesh())
     u = _random_u(fld, np.random.default_rng(3))
     kern = element_forces_for(law.kernel)
@@ -33,7 +43,8 @@ def test_specialised_kernel_equals_generic(name, law):
     a = kern(u, fld.conn, fld.dNdX, fld.w, law.params, True)
     b = element_forces(u, fld.conn, fld.dNdX, fld.w, law.kernel, law.params, True)
     for x, y in zip(a, b):
-        np.testing.assert_array_equal(x, y)
+        scale = np.abs(y[np.isfinite(y)]).max(initial=0.0)
+        np.testing.assert_allclose(x, y, rtol=0.0, atol=8 * np.finfo(float).eps * scale)
 
 
 def test_unknown_law_has_no_specialisation():
