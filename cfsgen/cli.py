@@ -21,7 +21,7 @@ from cfsgen.io import write_json
 
 log = logging.getLogger("cfsgen")
 
-THREADS_HELP = "Threads of every numerical library (MKL, numba, OpenBLAS); default $CFSGEN_THREADS, else every core."
+THREADS_HELP = "Threads of every numerical library (MKL, numba, OpenBLAS); default $CFSGEN_THREADS, else every core that other work leaves free."
 
 sim_app = typer.Typer(add_completion=False, help="Simulate one episode of a scene: mechanics, then capacitances, per frame.")
 bench_app = typer.Typer(add_completion=False, help="Benchmarks: run time against error. They print tables and write JSON.")
@@ -33,9 +33,10 @@ def _bench_threads(threads: Optional[int] = typer.Option(None, "--threads", help
     from cfsgen.threads import configure
 
     try:
-        configure(resolve_threads(threads))
+        resolve_threads(threads)  # a bad value fails here, before any work
     except ConfigError as err:
         fail(str(err))
+    configure(threads)
 
 
 def fail(msg: str, code: int = 2) -> None:
@@ -89,7 +90,7 @@ def sim(
 
         sc = resolve_scene(scene, config, level=level, es_level=es_level).scene
         ld = resolve_load(sc, family, set_, frames)
-        n_threads = resolve_threads(threads)
+        resolve_threads(threads)  # a bad value fails here, before any work
     except ConfigError as err:
         fail(str(err))
     if not mechanics_only and not sc.readout_pairs():
@@ -101,9 +102,9 @@ def sim(
 
     from cfsgen.datasets.shards import write_episode
     from cfsgen.pipeline.episode import EpisodeFailed, run_episode
-    from cfsgen.threads import configure
+    from cfsgen.threads import configure, describe
 
-    configure(n_threads)
+    configure(threads)  # the default: the cores other work leaves free
 
     bar = tqdm(total=ld.frames + 1, desc=f"{sc.name}/{ld.family}", unit="frame", disable=quiet, file=sys.stderr)
     fields = []
@@ -133,6 +134,7 @@ def sim(
 
         write_vtk_series(sc, fields, vtk, potentials=potentials)
     typer.echo(summary_table(ds, wall))
+    typer.echo(f"  threads: {describe()}")
     typer.echo(f"wrote {out}")
 
 

@@ -9,8 +9,13 @@ cores they take the cores from one another, and from other jobs
 
 * :func:`configure` sets every library of the process to one count, once, at
   the start of a command (``cfs-sim``, ``cfs-bench``); the default is every
-  core the process may use, ``CFSGEN_THREADS`` or the commands' ``--threads``
-  option override it.  ``cfs-gen`` and the test suite do not call it: once
+  core the process may use that other work is not keeping busy (measured
+  while the libraries load, :func:`busy_elsewhere`), ``CFSGEN_THREADS`` or
+  the commands' ``--threads`` option override it.  Why not every core: a
+  two-thread frame beside a competing two-thread job took 3.3-3.8x its
+  quiet time, a one-thread frame 2.3x (BENCHMARKS.md, "Threads"), because
+  each parallel region waits for the thread the other job holds off its
+  core.  ``cfs-gen`` and the test suite do not call it: once
   MKL's count was set explicitly in a process, a one-worker batch run in
   that process differs in the last bits from the same episodes on worker
   processes (BENCHMARKS.md, "Threads, and speed as a user sees it"), and a
@@ -31,11 +36,14 @@ setting the counts once, before any solver is built, means it never has to.
 
 from __future__ import annotations
 
+import math
 import os
+import time
 from contextlib import contextmanager
 from typing import Iterator
 
-__all__ = ["ENV", "WAIT_DEFAULTS", "available_cores", "default_threads", "resolve", "configure", "preserved", "limited", "current"]
+__all__ = ["ENV", "WAIT_DEFAULTS", "available_cores", "default_threads", "busy_elsewhere", "resolve", "configure", "describe",
+           "preserved", "limited", "current"]
 
 #: environment variable overriding the default thread count of a command
 ENV = "CFSGEN_THREADS"
@@ -63,12 +71,68 @@ def available_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def default_threads(workers: int = 1) -> int:
-    """Threads per process for ``workers`` processes sharing the cores: cores // workers, at least 1."""
-    return max(1, available_cores() // max(1, int(workers)))
+def default_threads(workers: int = 1, busy: float = 0.0) -> int:
+    """Threads per process for ``workers`` processes sharing the cores that
+    other work leaves free: (cores - busy, rounded) // workers, at least 1.
+
+    ``busy`` is in cores (:func:`busy_elsewhere`); a core counts as taken
+    from half of it up.
+    """
+    free = available_cores() - math.floor(max(0.0, busy) + 0.5)
+    return max(1, free // max(1, int(workers)))
 
 
-def resolve(threads: int | None = None, workers: int = 1) -> int:
+#: shortest window over which :func:`configure` measures the other work, s
+BUSY_WINDOW_S = 0.2
+
+_CPU_LINE_BUSY = (0, 1, 2, 5, 6, 7)  # user nice system irq softirq steal; idle and iowait are free
+
+
+def _cpu_sample() -> tuple[float, float, float] | None:
+    """(busy CPU seconds of the whole machine, of this process, wall clock), or None off Linux."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()[1:]
+    except OSError:
+        return None
+    ticks = os.sysconf("SC_CLK_TCK")
+    machine = sum(int(fields[i]) for i in _CPU_LINE_BUSY if i < len(fields)) / ticks
+    own = os.times()
+    return machine, own.user + own.system, time.monotonic()
+
+
+def busy_elsewhere(before: tuple[float, float, float] | None, after: tuple[float, float, float] | None) -> float | None:
+    """Cores' worth of CPU that everything but this process used between two :func:`_cpu_sample` samples.
+
+    On a virtual machine this includes the time the host gave to others
+    (steal), which takes a core from this process as surely as a local job.
+    None when the samples are missing (not Linux).
+    """
+    if before is None or after is None or after[2] <= before[2]:
+        return None
+    other = (after[0] - before[0]) - (after[1] - before[1])
+    return max(0.0, other / (after[2] - before[2]))
+
+
+#: what :func:`configure` chose and why, for :func:`describe`
+_choice: dict = {}
+
+
+def describe() -> str:
+    """How :func:`configure` chose this process's thread count, in words (for a command's summary)."""
+    if not _choice:
+        return "not configured"
+    n, how = _choice["threads"], _choice["how"]
+    word = "thread" if n == 1 else "threads"
+    if how != "default":
+        return f"{n} {word} ({how})"
+    busy, cores = _choice.get("busy"), _choice["cores"]
+    if busy is None or n == cores:
+        return f"{n} {word} (every core{'' if busy is None else f'; other work used {busy:.1f} of {cores} cores at start'})"
+    return f"{n} {word} (other work kept {busy:.1f} of {cores} cores busy at start; --threads N to choose)"
+
+
+def resolve(threads: int | None = None, workers: int = 1, busy: float = 0.0) -> int:
     """The thread count to use: ``threads`` if given, else ``$CFSGEN_THREADS``, else :func:`default_threads`.
 
     Raises
@@ -90,7 +154,7 @@ def resolve(threads: int | None = None, workers: int = 1) -> int:
         if n < 1:
             raise ValueError(f"{ENV}: expected a positive integer, got {text!r}")
         return n
-    return default_threads(workers)
+    return default_threads(workers, busy)
 
 
 def _load_libraries() -> None:
@@ -126,6 +190,11 @@ def _set_numba(n: int) -> None:
 def configure(threads: int | None = None, workers: int = 1) -> int:
     """Set every numerical library of this process to :func:`resolve`'s count; returns it.
 
+    With neither ``threads`` nor ``$CFSGEN_THREADS`` the count is every core
+    the process may use less those other work kept busy while the libraries
+    loaded (at least :data:`BUSY_WINDOW_S`; :func:`describe` says what was
+    found).  A job started later is not seen: ``--threads`` then decides.
+
     The libraries are loaded first and set through their own calls, not
     through ``MKL_NUM_THREADS`` and the like: child processes inherit the
     environment, and ``cfs-gen``'s workers (joblib's loky) must start with
@@ -134,10 +203,21 @@ def configure(threads: int | None = None, workers: int = 1) -> int:
     """
     from threadpoolctl import threadpool_limits
 
-    n = resolve(threads, workers)
-    _load_libraries()
+    n = resolve(threads, workers)  # fails on a bad value before any work
+    default = threads is None and not os.environ.get(ENV, "").strip()
+    before = _cpu_sample() if default else None
+    _load_libraries()  # the window in which the other work is measured
+    busy = None
+    if default:
+        if before is not None:
+            time.sleep(max(0.0, BUSY_WINDOW_S - (time.monotonic() - before[2])))
+        busy = busy_elsewhere(before, _cpu_sample())
+        n = resolve(None, workers, busy or 0.0)
     threadpool_limits(n)  # MKL, OpenBLAS and OpenMP runtimes loaded so far, for good
     _set_numba(n)
+    _choice.clear()
+    _choice.update(threads=n, cores=available_cores(), busy=busy,
+                   how="default" if default else ("--threads" if threads is not None else ENV))
     return n
 
 

@@ -229,7 +229,9 @@ def test_mechanics_switch():
     r_on, r_off = on.internal_forces(u, False)[0], off.internal_forces(u, False)[0]
     np.testing.assert_allclose(r_on, r_off, rtol=0, atol=1e-9 * np.abs(r_off).max())
     re, _, _, _ = element_forces(u, off.field.conn, off.field.dNdX, off.field.w, off.law, off.params, False)
-    np.testing.assert_array_equal(r_off, re)  # off: the unchanged fully integrated path
+    # off: the fully integrated path, to rounding (the specialised kernel is a
+    # separate compilation of the generic one: test_law_kernels.py says why not bit for bit)
+    np.testing.assert_allclose(r_off, re, rtol=0, atol=8 * np.finfo(float).eps * np.abs(re).max())
     assert not Mechanics(arm()).selective_reduced_integration
     nh = arm().model_copy(update={"material": NeoHookean(E=1e6, nu=0.49)})
     assert len(integration_terms(body_mesh(nh).mesh, nh.material)) == 1

@@ -22,6 +22,59 @@ def test_resolve_explicit_env_default(monkeypatch):
     assert threads.resolve(1) == 1  # the option wins over the environment
 
 
+def test_default_leaves_the_cores_other_work_keeps_busy(monkeypatch):
+    monkeypatch.setattr(threads, "available_cores", lambda: 4)
+    assert threads.default_threads(busy=0.0) == 4
+    assert threads.default_threads(busy=0.4) == 4  # a core counts as taken from half of it up
+    assert threads.default_threads(busy=0.5) == 3
+    assert threads.default_threads(busy=2.2) == 2
+    assert threads.default_threads(busy=9.0) == 1  # never none
+    assert threads.default_threads(workers=2, busy=1.0) == 1
+    assert threads.resolve(4, busy=3.0) == 4  # an explicit count is kept
+
+
+def test_busy_elsewhere_subtracts_this_process():
+    # (machine busy s, own busy s, wall s): 1.5 s of CPU in 0.5 s, 0.4 s of it ours
+    assert threads.busy_elsewhere((10.0, 2.0, 100.0), (11.5, 2.4, 100.5)) == pytest.approx(2.2)
+    assert threads.busy_elsewhere((10.0, 2.0, 100.0), (10.1, 2.2, 100.5)) == 0.0  # tick rounding: never negative
+    assert threads.busy_elsewhere(None, (1.0, 1.0, 1.0)) is None  # not Linux
+
+
+def test_configure_measures_the_other_work_only_by_default(monkeypatch):
+    samples = iter([(0.0, 0.0, 0.0), (0.2 * 9, 0.0, 0.2)])  # others kept 9 cores busy
+    monkeypatch.setattr(threads, "_cpu_sample", lambda: next(samples))
+    monkeypatch.setattr(threads.time, "sleep", lambda s: None)
+    monkeypatch.delenv(threads.ENV, raising=False)
+    with threads.preserved():
+        assert threads.configure() == 1
+        assert "other work kept 9.0" in threads.describe()
+        monkeypatch.setattr(threads, "_cpu_sample", lambda: pytest.fail("measured with an explicit count"))
+        assert threads.configure(2) == 2
+        assert threads.describe() == "2 threads (--threads)"
+        monkeypatch.setenv(threads.ENV, "1")
+        assert threads.configure() == 1
+        assert threads.describe() == f"1 thread ({threads.ENV})"
+
+
+@pytest.mark.skipif(threads._cpu_sample() is None, reason="/proc/stat: Linux only")
+def test_busy_elsewhere_sees_a_spinning_process():
+    import subprocess
+    import sys
+    import time
+
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)  # started
+        before = threads._cpu_sample()
+        time.sleep(0.5)
+        busy = threads.busy_elsewhere(before, threads._cpu_sample())
+    finally:
+        spinner.kill()
+        spinner.wait()
+    # one core spinning, seen through 1/100 s ticks over 0.5 s (and more if other jobs run)
+    assert busy >= 0.8
+
+
 @pytest.mark.parametrize("value", ["0", "-1", "two", "1.5"])
 def test_bad_environment_value_named(monkeypatch, value):
     monkeypatch.setenv(threads.ENV, value)
