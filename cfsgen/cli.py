@@ -97,6 +97,10 @@ def sim(
         fail(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --mechanics-only")
     out = out or Path(f"{sc.name}-{ld.family}.nc")
     _check_outputs(out, vtk)
+    if not mechanics_only:
+        from cfsgen.warmup import start as start_warmup
+
+        start_warmup()  # a cold first run: the electrostatics' kernels compile in a second process
 
     from tqdm import tqdm
 
