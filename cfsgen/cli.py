@@ -97,10 +97,6 @@ def sim(
         fail(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --mechanics-only")
     out = out or Path(f"{sc.name}-{ld.family}.nc")
     _check_outputs(out, vtk)
-    if not mechanics_only:
-        from cfsgen.warmup import start as start_warmup
-
-        start_warmup()  # a cold first run: the electrostatics' kernels compile in a second process
 
     from tqdm import tqdm
 
@@ -109,6 +105,10 @@ def sim(
     from cfsgen.threads import configure, describe
 
     configure(threads)  # the default: the cores other work leaves free
+    if not mechanics_only:  # after configure(), which would count it as other work
+        from cfsgen.warmup import start as start_warmup
+
+        start_warmup()  # a cold first run: the electrostatics' kernels compile in a second process
 
     bar = tqdm(total=ld.frames + 1, desc=f"{sc.name}/{ld.family}", unit="frame", disable=quiet, file=sys.stderr)
     fields = []
