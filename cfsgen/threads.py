@@ -11,11 +11,10 @@ cores they take the cores from one another, and from other jobs
   the start of a command (``cfs-sim``, ``cfs-bench``); the default is every
   core the process may use that other work is not keeping busy (measured
   while the libraries load, :func:`busy_elsewhere`), ``CFSGEN_THREADS`` or
-  the commands' ``--threads`` option override it.  Why not every core: a
-  two-thread frame beside a competing two-thread job took 3.3-3.8x its
-  quiet time, a one-thread frame 2.3x (BENCHMARKS.md, "Threads"), because
-  each parallel region waits for the thread the other job holds off its
-  core.  ``cfs-gen`` and the test suite do not call it: once
+  the commands' ``--threads`` option override it.  Why not every core:
+  beside a competing job each parallel region waits for the thread that the
+  job keeps off its core, and a frame slowed far more with every core than
+  with the free ones (BENCHMARKS.md, "Under load").  ``cfs-gen`` and the test suite do not call it: once
   MKL's count was set explicitly in a process, a one-worker batch run in
   that process differs in the last bits from the same episodes on worker
   processes (BENCHMARKS.md, "Threads, and speed as a user sees it"), and a
@@ -52,11 +51,10 @@ ENV = "CFSGEN_THREADS"
 #: layer, and MKL when it runs on GNU OpenMP) reads OMP_WAIT_POLICY, Intel
 #: OpenMP (MKL's own runtime) KMP_BLOCKTIME.  OpenBLAS's pthreads builds
 #: (numpy's and scipy's wheels) read neither: their idle workers spin for
-#: 2**OPENBLAS_THREAD_TIMEOUT cycles (2**28 by default, about 0.1 s, as long
-#: as a mechanics frame) after every threaded BLAS call, and the
-#: electrostatics' dense products left one spinning through the next
-#: mechanics frame, taking its second core (BENCHMARKS.md, "Threads");
-#: 4 is OpenBLAS's smallest value.
+#: 2**OPENBLAS_THREAD_TIMEOUT cycles (2**28 by default) after every threaded
+#: BLAS call, and a call in the electrostatics left one spinning through the
+#: next mechanics frame, taking its second core (BENCHMARKS.md, "The
+#: two-thread loss found"); 4 is OpenBLAS's smallest value.
 WAIT_DEFAULTS = {"OMP_WAIT_POLICY": "PASSIVE", "KMP_BLOCKTIME": "0", "OPENBLAS_THREAD_TIMEOUT": "4"}
 
 #: variables read by libraries that are first loaded inside :func:`limited`

@@ -27,8 +27,8 @@ def det(F):
 
     For the kernels' 3 x 3 matrices instead of ``np.linalg.det``, which numba
     implements with LAPACK's LU (a copy to Fortran order, a finiteness check
-    and a library call per quadrature point) and which took about 4 s of a
-    first run's compilation (BENCHMARKS.md, "First run").
+    and a library call per quadrature point), slower to compile and to run
+    (BENCHMARKS.md, "The two-thread loss found", paragraph "Mechanics kernel").
     """
     return (F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
             - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
