@@ -14,11 +14,12 @@ cores they take the cores from one another, and from other jobs
   the commands' ``--threads`` option override it.  Why not every core:
   beside a competing job each parallel region waits for the thread that the
   job keeps off its core, and a frame slowed far more with every core than
-  with the free ones (BENCHMARKS.md, "Under load").  ``cfs-gen`` and the test suite do not call it: once
-  MKL's count was set explicitly in a process, a one-worker batch run in
-  that process differs in the last bits from the same episodes on worker
-  processes (BENCHMARKS.md, "Threads, and speed as a user sees it"), and a
-  dataset must not depend on the number of workers;
+  with the free ones (BENCHMARKS.md, "Under load").  ``cfs-gen`` and the
+  test suite do not call it: once MKL's count was set explicitly in a
+  process, a one-worker batch run in that process differs in the last bits
+  from the same episodes on worker processes (BENCHMARKS.md, "Threads, and
+  speed as a user sees it"), and a dataset must not depend on the number of
+  workers;
 * :func:`limited` does the same for a block and restores the caller's counts
   after (``cfs-gen``'s workers run one thread each, so W workers on N >= W
   cores never oversubscribe, and a dataset does not depend on the number of
@@ -87,14 +88,20 @@ _CPU_LINE_BUSY = (0, 1, 2, 5, 6, 7)  # user nice system irq softirq steal; idle 
 
 
 def _cpu_sample() -> tuple[float, float, float] | None:
-    """(busy CPU seconds of the whole machine, of this process, wall clock), or None off Linux."""
+    """(busy CPU seconds of the cores this process may use, of this process, wall clock), or None off Linux.
+
+    Only the cores of this process's CPU affinity count (``/proc/stat``'s
+    per-core lines): on a cluster node whose scheduler gave the job a few of
+    its cores, the other jobs' cores are not ours to leave free.
+    """
     try:
+        mine = {f"cpu{c}" for c in os.sched_getaffinity(0)}
         with open("/proc/stat") as f:
-            fields = f.readline().split()[1:]
-    except OSError:
+            lines = [ln.split() for ln in f if ln.startswith("cpu") and not ln.startswith("cpu ")]
+    except (AttributeError, OSError):
         return None
     ticks = os.sysconf("SC_CLK_TCK")
-    machine = sum(int(fields[i]) for i in _CPU_LINE_BUSY if i < len(fields)) / ticks
+    machine = sum(int(ln[1 + i]) for ln in lines if ln[0] in mine for i in _CPU_LINE_BUSY if 1 + i < len(ln)) / ticks
     own = os.times()
     return machine, own.user + own.system, time.monotonic()
 

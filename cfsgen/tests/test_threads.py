@@ -75,6 +75,17 @@ def test_busy_elsewhere_sees_a_spinning_process():
     assert busy >= 0.8
 
 
+@pytest.mark.skipif(threads._cpu_sample() is None or threads.available_cores() < 2, reason="Linux, 2 cores or more")
+def test_only_the_cores_of_this_process_count(monkeypatch):
+    import os
+
+    everything = threads._cpu_sample()
+    first = min(os.sched_getaffinity(0))
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {first})
+    one_core = threads._cpu_sample()
+    assert 0 < one_core[0] < everything[0]  # one core's busy time only, not the machine's
+
+
 @pytest.mark.parametrize("value", ["0", "-1", "two", "1.5"])
 def test_bad_environment_value_named(monkeypatch, value):
     monkeypatch.setenv(threads.ENV, value)
