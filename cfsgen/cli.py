@@ -236,12 +236,14 @@ def bench_mechanics(
     typer.echo(f"wrote {json_out}")
 
 
-_PASS_THROUGH = {"allow_extra_args": True, "ignore_unknown_options": True}
+# the benchmark's own argparse parser reads every option, --help included
+# (typer's --help would list none of them)
+_PASS_THROUGH = {"allow_extra_args": True, "ignore_unknown_options": True, "help_option_names": []}
 
 
 @bench_app.command("capacitance", context_settings=_PASS_THROUGH)
 def bench_capacitance(ctx: typer.Context) -> None:
-    """Rest readouts per electrostatics level, truncation costs, time per frame (options: see --help of cfsgen.bench.capacitance)."""
+    """Rest readouts per electrostatics level, truncation costs, time per frame."""
     from cfsgen.bench import capacitance
 
     sys.argv = ["cfs-bench capacitance", *ctx.args]

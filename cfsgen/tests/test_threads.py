@@ -182,3 +182,11 @@ def test_consistency_bench_refuses_bad_input(tmp_path, args):
         consistency.main([*args, "--json", str(tmp_path / "c.json")])
     assert exc.value.code == 2
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command,option", [("consistency", "--rounds"), ("throughput", "--episodes-per-worker"),
+                                            ("capacitance", "--levels")])
+def test_bench_help_lists_the_benchmarks_own_options(command, option):
+    res = CliRunner().invoke(bench_app, [command, "--help"])
+    assert res.exit_code == 0, res.output
+    assert option in res.output
