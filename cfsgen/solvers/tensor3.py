@@ -21,9 +21,9 @@ def cofactor(F):
     return cof
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def det(F):
-    """det F by the rule of Sarrus.
+    """det F by the rule of Sarrus (inlined into the calling kernel).
 
     For the kernels' 3 x 3 matrices instead of ``np.linalg.det``, which numba
     implements with LAPACK's LU (a copy to Fortran order, a finiteness check

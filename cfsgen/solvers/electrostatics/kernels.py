@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit, prange
 
 from cfsgen.solvers.electrostatics.grid import LOCAL_XI
+from cfsgen.solvers.tensor3 import det
 
 __all__ = [
     "DN_GAUSS",
@@ -88,15 +89,6 @@ def _jac(x, X, dN, q, c, t, J, JX):
                 JX[i, d] += Xi * dN[q, a, d]
 
 
-@njit(cache=True, inline="always")
-def _det(J):
-    return (
-        J[0, 0] * (J[1, 1] * J[2, 2] - J[1, 2] * J[2, 1])
-        - J[0, 1] * (J[1, 0] * J[2, 2] - J[1, 2] * J[2, 0])
-        + J[0, 2] * (J[1, 0] * J[2, 1] - J[1, 1] * J[2, 0])
-    )
-
-
 @njit(cache=True, parallel=True)
 def local_stiffness(x, X, t, eps, dN, w, dNc):
     """Local stiffness matrices of the pulled-back Laplacian, and the cells' min J.
@@ -128,13 +120,13 @@ def local_stiffness(x, X, t, eps, dN, w, dNc):
         m = np.inf
         for q in range(8):
             _jac(x, X, dNc, q, c, t, J, JX)
-            r = _det(J) / _det(JX)
+            r = det(J) / det(JX)
             if r < m:
                 m = r
         for q in range(nq):
             _jac(x, X, dN, q, c, t, J, JX)
-            dj = _det(J)
-            r = dj / _det(JX)
+            dj = det(J)
+            r = dj / det(JX)
             if r < m:
                 m = r
             idj = 1.0 / dj
