@@ -37,7 +37,7 @@ def start() -> subprocess.Popen | None:
     """Start compiling the electrostatics' kernels in a second process if the cache lacks them."""
     from cfsgen.solvers.electrostatics import kernels
 
-    if not is_cold(kernels.local_stiffness):
+    if not is_cold(kernels.local_stiffness_cells):
         return None
     return subprocess.Popen([sys.executable, "-m", "cfsgen.warmup"], stdin=subprocess.DEVNULL,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

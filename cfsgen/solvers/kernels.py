@@ -5,23 +5,28 @@ Every kernel is a pure array function following the axis convention of
 the tests compare it with.  Signs: the residual is internal minus external
 force, r = f_int(u) - f_ext(u), N; tangents are dr/du, N/m.
 
-Element matrices are computed cell by cell in parallel and scattered into a
-fixed CSR pattern in a separate serial pass (no write races, no locks).
+Element matrices are computed cell by cell, ranges of cells in parallel
+(:mod:`cfsgen.solvers.cellwise`), and scattered into a fixed CSR pattern in
+a separate serial pass (no write races, no locks).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from cfsgen.solvers import cellwise
 from cfsgen.solvers.tensor3 import cofactor, det
 
 __all__ = [
     "element_forces",
+    "element_forces_cells",
+    "run_element_forces",
     "element_forces_numpy",
     "scatter_matrix",
     "scatter_vector",
     "pressure_forces",
+    "pressure_forces_cells",
     "pressure_forces_numpy",
 ]
 
@@ -51,36 +56,22 @@ def _deformation_gradient(ue, dN):
 # imported (seen with two processes using different laws).  The solver calls
 # the per-law specialisations of cfsgen.solvers.law_kernels instead, which
 # are cached (a new process does not compile them again: BENCHMARKS.md, "Linear solvers").
-@njit(parallel=True, cache=False)
-def element_forces(u, conn, dNdX, w, law, params, want_tangent):
-    """Internal forces, tangents and energy of every cell.
+# Serial over a cell range, run in parallel by cfsgen.solvers.cellwise (why
+# not prange: that module's docstring).  error_model="numpy" keeps what the
+# prange body had: a division by zero gives inf, not an exception.
+@njit(nogil=True, error_model="numpy", cache=False)
+def element_forces_cells(u, conn, dNdX, w, law, params, want_tangent, first, stop, re, Ke, energy, min_J):
+    """Internal forces, tangents and energy of the cells ``first`` to ``stop - 1``, into the given outputs.
 
-    One prange loop over the cells with the quadrature loop inside, kept as
-    one function (longer than our usual 80 lines) on purpose: it is the
-    mechanics' hot kernel, and each step of it has its counterpart in
-    :func:`element_forces_numpy`, the twin the tests compare it with.
-
-    Parameters
-    ----------
-    u : (n_dofs,) displacement, m.
-    conn, dNdX, w : reference-field data (see :mod:`cfsgen.solvers.fem`).
-    law : numba point kernel of the material (see :mod:`cfsgen.solvers.materials`).
-    params : material parameter vector.
-    want_tangent : also compute the cell tangents.
-
-    Returns
-    -------
-    re : (n_cells, 81) cell internal forces, N.
-    Ke : (n_cells, 81, 81) cell tangents d re / d u, N/m (zeros if not wanted).
-    energy : (n_cells,) stored energy, J (inf where a point inverted).
-    min_J : (n_cells,) smallest det F over the cell's quadrature points.
+    The quadrature loop is kept in one function (longer than our usual 80
+    lines) on purpose: it is the mechanics' hot kernel, and each step of it
+    has its counterpart in :func:`element_forces_numpy`, the twin the tests
+    compare it with.  Arguments and outputs are those of
+    :func:`element_forces`; ``re``, ``energy`` (zeroed) and ``min_J`` are
+    written in rows ``first:stop``, ``Ke`` (zeroed) too if ``want_tangent``.
     """
-    n_cells, n_qp = w.shape
-    re = np.zeros((n_cells, 81))
-    Ke = np.zeros((n_cells, 81, 81)) if want_tangent else np.zeros((1, 81, 81))
-    energy = np.zeros(n_cells)
-    min_J = np.empty(n_cells)
-    for e in prange(n_cells):
+    n_qp = w.shape[1]
+    for e in range(first, stop):
         ue = _gather(u, conn[e])
         S = np.empty((3, 3))
         P = np.empty((3, 3))
@@ -156,6 +147,38 @@ def element_forces(u, conn, dNdX, w, law, params, want_tangent):
         min_J[e] = jmin
         if jmin <= 0.0:
             energy[e] = np.inf
+
+
+def element_forces(u, conn, dNdX, w, law, params, want_tangent):
+    """Internal forces, tangents and energy of every cell (the cells in parallel: :mod:`cfsgen.solvers.cellwise`).
+
+    Parameters
+    ----------
+    u : (n_dofs,) displacement, m.
+    conn, dNdX, w : reference-field data (see :mod:`cfsgen.solvers.fem`).
+    law : numba point kernel of the material (see :mod:`cfsgen.solvers.materials`).
+    params : material parameter vector.
+    want_tangent : also compute the cell tangents.
+
+    Returns
+    -------
+    re : (n_cells, 81) cell internal forces, N.
+    Ke : (n_cells, 81, 81) cell tangents d re / d u, N/m (zeros if not wanted).
+    energy : (n_cells,) stored energy, J (inf where a point inverted).
+    min_J : (n_cells,) smallest det F over the cell's quadrature points.
+    """
+    return run_element_forces(lambda *out: element_forces_cells(u, conn, dNdX, w, law, params, want_tangent, *out),
+                              w.shape[0], want_tangent)
+
+
+def run_element_forces(cells, n_cells, want_tangent):
+    """Allocate the outputs of :func:`element_forces` and fill them with
+    ``cells(first, stop, re, Ke, energy, min_J)`` over ranges of cells in parallel."""
+    re = np.zeros((n_cells, 81))
+    Ke = np.zeros((n_cells, 81, 81)) if want_tangent else np.zeros((1, 81, 81))
+    energy = np.zeros(n_cells)
+    min_J = np.empty(n_cells)
+    cellwise.run(lambda first, stop: cells(first, stop, re, Ke, energy, min_J), n_cells)
     return re, Ke, energy, min_J
 
 
@@ -204,31 +227,11 @@ def scatter_vector(re, rows, out):
                 out[r] += re[e, p]
 
 
-@njit(parallel=True, cache=True)
-def pressure_forces(x, conn, N, dNdX, normal, w, want_tangent):
-    """Deformed-area vectors of a facet set: the follower-pressure kernel.
-
-    Parameters
-    ----------
-    x : (n_dofs,) current node positions X + u, m.
-    conn, N, dNdX, normal, w : facet-field data (see :class:`cfsgen.solvers.fem.FacetField`).
-
-    Returns, per facet,
-    g : (n_facets, 81), g_{a i} = int N_a (cof F N)_i dA, m^2: the derivative
-        of V = 1/3 int x . n da over the deformed facets with respect to the
-        nodal positions;
-    H : (n_facets, 81, 81) d g / d x, m (zeros if not wanted);
-    vol : (n_facets,) 1/3 int x . n da, m^3.
-
-    ``normal`` is the outward normal of the solid.  A cavity bounded by these
-    facets has volume -sum(vol) and dV/dx = -g; a gauge pressure p in it
-    exerts the external nodal forces -p g on the solid.
-    """
-    n_f, n_qp = w.shape
-    g = np.zeros((n_f, 81))
-    H = np.zeros((n_f, 81, 81)) if want_tangent else np.zeros((1, 81, 81))
-    vol = np.zeros(n_f)
-    for f in prange(n_f):
+@njit(nogil=True, error_model="numpy", cache=True)
+def pressure_forces_cells(x, conn, N, dNdX, normal, w, want_tangent, first, stop, g, H, vol):
+    """:func:`pressure_forces` of the facets ``first`` to ``stop - 1``, into rows of the given (zeroed) outputs."""
+    n_qp = w.shape[1]
+    for f in range(first, stop):
         xe = _gather(x, conn[f])
         for q in range(n_qp):
             dN = dNdX[f, q]
@@ -265,6 +268,33 @@ def pressure_forces(x, conn, N, dNdX, normal, w, want_tangent):
                     H[f, 3 * a + 1, 3 * b + 2] += c * m0
                     H[f, 3 * a + 2, 3 * b + 0] += c * m1
                     H[f, 3 * a + 2, 3 * b + 1] -= c * m0
+
+
+def pressure_forces(x, conn, N, dNdX, normal, w, want_tangent):
+    """Deformed-area vectors of a facet set: the follower-pressure kernel.
+
+    Parameters
+    ----------
+    x : (n_dofs,) current node positions X + u, m.
+    conn, N, dNdX, normal, w : facet-field data (see :class:`cfsgen.solvers.fem.FacetField`).
+
+    Returns, per facet,
+    g : (n_facets, 81), g_{a i} = int N_a (cof F N)_i dA, m^2: the derivative
+        of V = 1/3 int x . n da over the deformed facets with respect to the
+        nodal positions;
+    H : (n_facets, 81, 81) d g / d x, m (zeros if not wanted);
+    vol : (n_facets,) 1/3 int x . n da, m^3.
+
+    ``normal`` is the outward normal of the solid.  A cavity bounded by these
+    facets has volume -sum(vol) and dV/dx = -g; a gauge pressure p in it
+    exerts the external nodal forces -p g on the solid.
+    """
+    n_f = w.shape[0]
+    g = np.zeros((n_f, 81))
+    H = np.zeros((n_f, 81, 81)) if want_tangent else np.zeros((1, 81, 81))
+    vol = np.zeros(n_f)
+    cellwise.run(lambda first, stop: pressure_forces_cells(x, conn, N, dNdX, normal, w, want_tangent, first, stop,
+                                                           g, H, vol), n_f)
     return g, H, vol
 
 

@@ -1,6 +1,9 @@
 """Per-law specialisations of :func:`cfsgen.solvers.kernels.element_forces`, cached on disk.
 
-``element_forces`` takes the material's point kernel as an argument, which
+Each specialisation is the cell-range kernel
+:func:`~cfsgen.solvers.kernels.element_forces_cells` with one law fixed;
+:func:`element_forces_for` runs it over all cells in parallel.
+``element_forces_cells`` takes the material's point kernel as an argument, which
 numba cannot cache across processes (the cache index would pickle the
 dispatcher type, and fails once two processes used different laws).  Each
 function here fixes one law as a global instead, so its cache key holds only
@@ -19,30 +22,30 @@ from __future__ import annotations
 
 from numba import njit
 
-from cfsgen.solvers.kernels import element_forces
+from cfsgen.solvers.kernels import element_forces_cells, run_element_forces
 from cfsgen.solvers.materials import neohooke, ogden, svk, volumetric
 
 __all__ = ["element_forces_for"]
 
 
-@njit(cache=True)
-def element_forces_svk(u, conn, dNdX, w, params, want_tangent):
-    return element_forces(u, conn, dNdX, w, svk.svk, params, want_tangent)
+@njit(nogil=True, error_model="numpy", cache=True)
+def element_forces_svk(u, conn, dNdX, w, params, want_tangent, first, stop, re, Ke, energy, min_J):
+    element_forces_cells(u, conn, dNdX, w, svk.svk, params, want_tangent, first, stop, re, Ke, energy, min_J)
 
 
-@njit(cache=True)
-def element_forces_neohooke(u, conn, dNdX, w, params, want_tangent):
-    return element_forces(u, conn, dNdX, w, neohooke.neohooke, params, want_tangent)
+@njit(nogil=True, error_model="numpy", cache=True)
+def element_forces_neohooke(u, conn, dNdX, w, params, want_tangent, first, stop, re, Ke, energy, min_J):
+    element_forces_cells(u, conn, dNdX, w, neohooke.neohooke, params, want_tangent, first, stop, re, Ke, energy, min_J)
 
 
-@njit(cache=True)
-def element_forces_ogden(u, conn, dNdX, w, params, want_tangent):
-    return element_forces(u, conn, dNdX, w, ogden.ogden, params, want_tangent)
+@njit(nogil=True, error_model="numpy", cache=True)
+def element_forces_ogden(u, conn, dNdX, w, params, want_tangent, first, stop, re, Ke, energy, min_J):
+    element_forces_cells(u, conn, dNdX, w, ogden.ogden, params, want_tangent, first, stop, re, Ke, energy, min_J)
 
 
-@njit(cache=True)
-def element_forces_volumetric(u, conn, dNdX, w, params, want_tangent):
-    return element_forces(u, conn, dNdX, w, volumetric.volumetric, params, want_tangent)
+@njit(nogil=True, error_model="numpy", cache=True)
+def element_forces_volumetric(u, conn, dNdX, w, params, want_tangent, first, stop, re, Ke, energy, min_J):
+    element_forces_cells(u, conn, dNdX, w, volumetric.volumetric, params, want_tangent, first, stop, re, Ke, energy, min_J)
 
 
 _SPECIALISED = {
@@ -54,6 +57,14 @@ _SPECIALISED = {
 
 
 def element_forces_for(law):
-    """The disk-cached ``element_forces`` with ``law`` fixed (same arguments
-    without ``law``), or ``None`` if ``law`` has no specialisation."""
-    return _SPECIALISED.get(law)
+    """:func:`~cfsgen.solvers.kernels.element_forces` with ``law`` fixed, through its disk-cached
+    specialisation (same arguments without ``law``), or ``None`` if ``law`` has no specialisation."""
+    cells = _SPECIALISED.get(law)
+    if cells is None:
+        return None
+
+    def element_forces(u, conn, dNdX, w, params, want_tangent):
+        return run_element_forces(lambda *out: cells(u, conn, dNdX, w, params, want_tangent, *out),
+                                  w.shape[0], want_tangent)
+
+    return element_forces

@@ -16,7 +16,7 @@ from cfsgen.tests.test_electrostatics import TEST_LEVEL
 
 def sigs():
     return {f.py_func.__name__: sorted(str(s) for s in f.signatures)
-            for f in (kernels.local_stiffness, kernels.scatter, kernels.scatter_weighted)}
+            for f in (kernels.local_stiffness_cells, kernels.scatter, kernels.scatter_weighted)}
 
 warmup.compile_electrostatics()
 after_warmup = sigs()
@@ -51,7 +51,7 @@ def test_cold_until_the_second_process_has_compiled(tmp_path):
     import os
 
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    probe = "from cfsgen import warmup; from cfsgen.solvers.electrostatics import kernels; print(warmup.is_cold(kernels.local_stiffness))"
+    probe = "from cfsgen import warmup; from cfsgen.solvers.electrostatics import kernels; print(warmup.is_cold(kernels.local_stiffness_cells))"
     cold = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
     assert cold.stdout.split()[-1] == "True"
     subprocess.run([sys.executable, "-m", "cfsgen.warmup"], env=env, check=True)  # about 8 s of compilation

@@ -23,8 +23,9 @@ local matrices ``(n_cells, 8, 8)``; reference shape-function gradients ``dN``
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from cfsgen.solvers import cellwise
 from cfsgen.solvers.electrostatics.grid import LOCAL_XI
 from cfsgen.solvers.tensor3 import det
 
@@ -35,6 +36,7 @@ __all__ = [
     "gauss_2x2x2",
     "shape_gradients",
     "local_stiffness",
+    "local_stiffness_cells",
     "local_stiffness_numpy",
     "scatter",
     "scatter_numpy",
@@ -89,30 +91,14 @@ def _jac(x, X, dN, q, c, t, J, JX):
                 JX[i, d] += Xi * dN[q, a, d]
 
 
-@njit(cache=True, parallel=True)
-def local_stiffness(x, X, t, eps, dN, w, dNc):
-    """Local stiffness matrices of the pulled-back Laplacian, and the cells' min J.
-
-    Parameters
-    ----------
-    x : deformed nodal positions (3, n_nodes), m.
-    X : reference nodal positions (3, n_nodes), m.
-    t : cells (8, n_cells).
-    eps : permittivity per cell (n_cells,), any unit (the result carries it).
-    dN, w : reference gradients (nq, 8, 3) and weights (nq,) of the quadrature.
-    dNc : reference gradients at the 8 corners (8, 8, 3), for the validity check.
-
-    Returns
-    -------
-    Ke : (n_cells, 8, 8), in eps * m.
-    jmin : (n_cells,) smallest det F = det J_x / det J_X over quadrature points
-        and corners (a trilinear cell is valid when this is positive).
-    """
-    nc = t.shape[1]
+# Serial over a cell range, run in parallel by cfsgen.solvers.cellwise (why
+# not prange: that module's docstring); error_model="numpy" as the prange
+# body had it (a degenerate cell gives inf, not an exception).
+@njit(cache=True, nogil=True, error_model="numpy")
+def local_stiffness_cells(x, X, t, eps, dN, w, dNc, first, stop, Ke, jmin):
+    """:func:`local_stiffness` of the cells ``first`` to ``stop - 1``, into rows of ``Ke`` (zeroed) and ``jmin``."""
     nq = dN.shape[0]
-    Ke = np.zeros((nc, 8, 8))
-    jmin = np.empty(nc)
-    for c in prange(nc):
+    for c in range(first, stop):
         J = np.empty((3, 3))
         JX = np.empty((3, 3))
         Jinv = np.empty((3, 3))
@@ -152,6 +138,30 @@ def local_stiffness(x, X, t, eps, dN, w, dNc):
             for b in range(a):
                 Ke[c, a, b] = Ke[c, b, a]
         jmin[c] = m
+
+
+def local_stiffness(x, X, t, eps, dN, w, dNc):
+    """Local stiffness matrices of the pulled-back Laplacian, and the cells' min J.
+
+    Parameters
+    ----------
+    x : deformed nodal positions (3, n_nodes), m.
+    X : reference nodal positions (3, n_nodes), m.
+    t : cells (8, n_cells).
+    eps : permittivity per cell (n_cells,), any unit (the result carries it).
+    dN, w : reference gradients (nq, 8, 3) and weights (nq,) of the quadrature.
+    dNc : reference gradients at the 8 corners (8, 8, 3), for the validity check.
+
+    Returns
+    -------
+    Ke : (n_cells, 8, 8), in eps * m.
+    jmin : (n_cells,) smallest det F = det J_x / det J_X over quadrature points
+        and corners (a trilinear cell is valid when this is positive).
+    """
+    nc = t.shape[1]
+    Ke = np.zeros((nc, 8, 8))
+    jmin = np.empty(nc)
+    cellwise.run(lambda first, stop: local_stiffness_cells(x, X, t, eps, dN, w, dNc, first, stop, Ke, jmin), nc)
     return Ke, jmin
 
 
