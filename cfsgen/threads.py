@@ -1,8 +1,10 @@
 """The threads of every numerical library in a process, decided in one place.
 
 A frame runs three thread pools in turn: MKL's (Pardiso, Intel OpenMP),
-numba's parallel loops (its OpenMP or TBB layer) and OpenBLAS's (numpy,
-scipy).  Left alone, each takes every core and, between calls, keeps its
+the cell kernels' (:mod:`cfsgen.solvers.cellwise`, as many threads as
+numba's count; numba's own parallel layer runs only the boundary element
+reference) and OpenBLAS's (numpy, scipy).  Left alone, the libraries' pools
+take every core and, between calls, keep their
 threads spinning after each parallel region, so on a machine with few
 cores they take the cores from one another, and from other jobs
 (BENCHMARKS.md, "Threads, and speed as a user sees it").  So:
