@@ -9,8 +9,8 @@ runs them on a pool of threads.
 
 Why not numba's ``parallel=True``: a ``prange`` loop has its body compiled
 twice (typed inside the outer function, then again as the parallel
-function), so on a cold cache the mechanics' element kernel compiled in
-about 11 s instead of 4 s, and the electrostatics' in 5 s instead of 2
+function), so on a cold cache these kernels compiled in more than twice
+the time of their serial versions, most of a first run's one-off cost
 (BENCHMARKS.md, "First run").  Each cell depends on nothing but its own
 inputs, so the outputs are bitwise those of one serial call, for every
 thread count (``test_cellwise.py``).
