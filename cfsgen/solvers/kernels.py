@@ -1,8 +1,9 @@
 """Numba kernels of total-Lagrangian finite-strain elasticity, with numpy twins.
 
 Every kernel is a pure array function following the axis convention of
-:mod:`cfsgen.solvers.fem`; each has a plain-numpy twin (suffix ``_numpy``) that
-the tests compare it with.  Signs: the residual is internal minus external
+:mod:`cfsgen.solvers.fem` (the numba part, suffix ``_cells``, fills the rows
+of one range of cells in outputs its caller allocated); each has a
+plain-numpy twin (suffix ``_numpy``) that the tests compare it with.  Signs: the residual is internal minus external
 force, r = f_int(u) - f_ext(u), N; tangents are dr/du, N/m.
 
 Element matrices are computed cell by cell, ranges of cells in parallel
