@@ -18,18 +18,14 @@ thread count (``test_cellwise.py``).
 
 from __future__ import annotations
 
-import threading
+import functools
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import numba
 import numpy as np
 
-__all__ = ["ranges", "run"]
-
-_lock = threading.Lock()
-_pool: ThreadPoolExecutor | None = None
-_pool_workers = 0
+__all__ = ["ranges", "run", "fill"]
 
 
 def ranges(n_cells: int, parts: int) -> list[tuple[int, int]]:
@@ -42,17 +38,14 @@ def ranges(n_cells: int, parts: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
-def _executor(workers: int) -> ThreadPoolExecutor:
-    """The shared pool, grown to at least ``workers`` threads (never shrunk: idle threads cost nothing)."""
-    global _pool, _pool_workers
-    with _lock:
-        if _pool is None or _pool_workers < workers:
-            old = _pool
-            _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="cfsgen-cells")
-            _pool_workers = workers
-            if old is not None:
-                old.shutdown(wait=False)
-        return _pool
+@functools.cache
+def _executor() -> ThreadPoolExecutor:
+    """The shared pool: up to numba's largest thread count (its threads start only when needed).
+
+    A call asking for more ranges than that still gets them all; the extra
+    ones wait for a free thread.
+    """
+    return ThreadPoolExecutor(max_workers=numba.config.NUMBA_NUM_THREADS, thread_name_prefix="cfsgen-cells")
 
 
 def run(kernel: Callable[[int, int], object], n_cells: int, threads: int | None = None) -> None:
@@ -69,7 +62,7 @@ def run(kernel: Callable[[int, int], object], n_cells: int, threads: int | None 
         for first, stop in parts:
             kernel(first, stop)
         return
-    pool = _executor(len(parts) - 1)
+    pool = _executor()
     futures = [pool.submit(kernel, first, stop) for first, stop in parts[1:]]
     try:
         kernel(*parts[0])
@@ -78,3 +71,13 @@ def run(kernel: Callable[[int, int], object], n_cells: int, threads: int | None 
             f.exception()
     for f in futures:
         f.result()
+
+
+def fill(kernel: Callable, args: tuple, n_cells: int, outputs: tuple) -> tuple:
+    """Call ``kernel(*args, first, stop, *outputs)`` over the cells with :func:`run`; return ``outputs``.
+
+    The form of every cell kernel here: its inputs, the range, then the
+    preallocated outputs whose rows ``first:stop`` it writes.
+    """
+    run(lambda first, stop: kernel(*args, first, stop, *outputs), n_cells)
+    return outputs

@@ -168,19 +168,15 @@ def element_forces(u, conn, dNdX, w, law, params, want_tangent):
     energy : (n_cells,) stored energy, J (inf where a point inverted).
     min_J : (n_cells,) smallest det F over the cell's quadrature points.
     """
-    return run_element_forces(lambda *out: element_forces_cells(u, conn, dNdX, w, law, params, want_tangent, *out),
-                              w.shape[0], want_tangent)
+    return run_element_forces(element_forces_cells, (u, conn, dNdX, w, law, params, want_tangent), w.shape[0], want_tangent)
 
 
-def run_element_forces(cells, n_cells, want_tangent):
-    """Allocate the outputs of :func:`element_forces` and fill them with
-    ``cells(first, stop, re, Ke, energy, min_J)`` over ranges of cells in parallel."""
-    re = np.zeros((n_cells, 81))
+def run_element_forces(cells, args, n_cells, want_tangent):
+    """Allocate the outputs of :func:`element_forces` and fill them with the cell kernel
+    ``cells(*args, first, stop, re, Ke, energy, min_J)`` (:func:`cfsgen.solvers.cellwise.fill`)."""
     Ke = np.zeros((n_cells, 81, 81)) if want_tangent else np.zeros((1, 81, 81))
-    energy = np.zeros(n_cells)
-    min_J = np.empty(n_cells)
-    cellwise.run(lambda first, stop: cells(first, stop, re, Ke, energy, min_J), n_cells)
-    return re, Ke, energy, min_J
+    outputs = (np.zeros((n_cells, 81)), Ke, np.zeros(n_cells), np.empty(n_cells))
+    return cellwise.fill(cells, args, n_cells, outputs)
 
 
 def element_forces_numpy(u, conn, dNdX, w, law_numpy, params, want_tangent=True):
@@ -291,12 +287,9 @@ def pressure_forces(x, conn, N, dNdX, normal, w, want_tangent):
     exerts the external nodal forces -p g on the solid.
     """
     n_f = w.shape[0]
-    g = np.zeros((n_f, 81))
     H = np.zeros((n_f, 81, 81)) if want_tangent else np.zeros((1, 81, 81))
-    vol = np.zeros(n_f)
-    cellwise.run(lambda first, stop: pressure_forces_cells(x, conn, N, dNdX, normal, w, want_tangent, first, stop,
-                                                           g, H, vol), n_f)
-    return g, H, vol
+    return cellwise.fill(pressure_forces_cells, (x, conn, N, dNdX, normal, w, want_tangent), n_f,
+                         (np.zeros((n_f, 81)), H, np.zeros(n_f)))
 
 
 _EPS = np.zeros((3, 3, 3))

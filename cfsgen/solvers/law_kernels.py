@@ -64,7 +64,6 @@ def element_forces_for(law):
         return None
 
     def element_forces(u, conn, dNdX, w, params, want_tangent):
-        return run_element_forces(lambda *out: cells(u, conn, dNdX, w, params, want_tangent, *out),
-                                  w.shape[0], want_tangent)
+        return run_element_forces(cells, (u, conn, dNdX, w, params, want_tangent), w.shape[0], want_tangent)
 
     return element_forces

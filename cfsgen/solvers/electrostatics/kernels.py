@@ -159,10 +159,7 @@ def local_stiffness(x, X, t, eps, dN, w, dNc):
         and corners (a trilinear cell is valid when this is positive).
     """
     nc = t.shape[1]
-    Ke = np.zeros((nc, 8, 8))
-    jmin = np.empty(nc)
-    cellwise.run(lambda first, stop: local_stiffness_cells(x, X, t, eps, dN, w, dNc, first, stop, Ke, jmin), nc)
-    return Ke, jmin
+    return cellwise.fill(local_stiffness_cells, (x, X, t, eps, dN, w, dNc), nc, (np.zeros((nc, 8, 8)), np.empty(nc)))
 
 
 def local_stiffness_numpy(x, X, t, eps, dN, w, dNc):
