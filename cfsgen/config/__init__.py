@@ -34,6 +34,7 @@ from cfsgen.config.scene import (
     ElectrodePlacement,
     Geometry,
     Material,
+    MeshFile,
     NeoHookean,
     Ogden,
     Scene,
@@ -44,7 +45,7 @@ from cfsgen.config.scene import (
 )
 
 __all__ = [
-    "Box", "Geometry", "SVK", "NeoHookean", "Ogden", "Material", "Electrode", "ElectrodePlacement", "Discretisation",
+    "Box", "MeshFile", "Geometry", "SVK", "NeoHookean", "Ogden", "Material", "Electrode", "ElectrodePlacement", "Discretisation",
     "Scene", "Bending", "TwistBend", "TwistElongate", "Inflation", "Load", "FAMILIES",
     "ConfigError", "config_hash", "validate_scene", "validate_load", "read_toml", "merge_tables",
     "parse_value", "parse_assignments", "format_validation_error", "check_level_name", "ES_LEVEL_NAMES", "SURFACE_LEVEL_NAMES",

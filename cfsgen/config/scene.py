@@ -12,7 +12,7 @@ from pydantic import BaseModel, Field, ValidationError, field_validator, model_v
 from cfsgen.config.base import ConfigError, Frozen, format_validation_error
 from cfsgen.config.loads import FAMILIES
 
-__all__ = ["Box", "Geometry", "SVK", "NeoHookean", "Ogden", "Material", "Electrode", "ElectrodePlacement", "Discretisation",
+__all__ = ["Box", "MeshFile", "Geometry", "SVK", "NeoHookean", "Ogden", "Material", "Electrode", "ElectrodePlacement", "Discretisation",
            "Scene", "ES_LEVEL_NAMES", "SURFACE_LEVEL_NAMES", "FORMER_LEVEL_NAMES", "RETIRED_LEVEL_NAMES", "check_level_name", "config_hash",
            "validate_scene"]
 
@@ -40,22 +40,49 @@ class Box(Frozen):
         return tuple(0.5 * (a + b) for a, b in zip(self.lo, self.hi))  # type: ignore[return-value]
 
 
+class MeshFile(Frozen):
+    """The body's mesh from a gmsh MSH 4.1 file (docs/meshes.md): 27-node hexahedra with the
+    physical groups ``body``, ``clamp``, ``tip``, ``electrode_1`` .. ``electrode_N`` and an
+    optional ``chamber``.  ``unit`` is the length unit of the file's coordinates and has no
+    default: a file in mm read as m would be a body a thousand times too large.  The file is
+    read and checked by :mod:`cfsgen.solvers.mechanics.meshfile`."""
+
+    path: str = Field(..., min_length=1, description="the .msh file (relative to the scene's TOML file)")
+    unit: Literal["m", "mm"] | None = Field(None, validate_default=True, description="length unit of the file's coordinates")
+
+    @field_validator("unit")
+    @classmethod
+    def _unit_given(cls, v, info):
+        if v is None:
+            raise ValueError(f"mesh file {info.data.get('path', '?')}: the length unit of its coordinates is missing; "
+                             "write unit = \"m\" or unit = \"mm\"")
+        return v
+
+
 class Geometry(Frozen):
-    """A box-shaped body, optionally hollowed by one closed box chamber.
+    """A box-shaped body, optionally hollowed by one closed box chamber, or a body from a mesh file.
 
     ``clamp`` names the clamped face and ``tip`` the end-effector face
-    (``"z-"`` is the face z = lo[2], ``"z+"`` the face z = hi[2]).
+    (``"z-"`` is the face z = lo[2], ``"z+"`` the face z = hi[2]).  With
+    ``mesh``, the body, its clamp, tip and electrodes are the file's
+    physical groups, and ``body`` must be the mesh's bounding box (checked
+    when the file is read); ``clamp``, ``tip`` and the mechanics level are
+    then not used.
     """
 
     body: Box
     chamber: Box | None = None
     clamp: Literal["z-", "z+"] = "z+"
     tip: Literal["z-", "z+"] = "z-"
+    mesh: MeshFile | None = None
 
     @model_validator(mode="after")
     def _chamber_inside(self) -> "Geometry":
         if self.clamp == self.tip:
             raise ValueError("clamp and tip must be different faces")
+        if self.mesh is not None and self.chamber is not None:
+            raise ValueError("chamber: a body from a mesh file takes its chamber from the file's 'chamber' group; "
+                             "remove geometry.chamber")
         if self.chamber is not None:
             for k in range(3):
                 if not (self.body.lo[k] < self.chamber.lo[k] and self.chamber.hi[k] < self.body.hi[k]):
@@ -319,6 +346,10 @@ class Scene(Frozen):
             raise ValueError("discretisation.corner_grading: grades towards a chamber's edges, and geometry.chamber is not set")
         if self.electrodes and not self.layers:
             raise ValueError("layers: the scene has electrodes but no layer, so no readouts")
+        from_file = self.geometry.mesh is not None
+        if from_file and self.electrodes:
+            raise ValueError("electrodes: a body from a mesh file takes its electrodes from the file's "
+                             "electrode_<n> groups; set electrodes = []")
         lo, hi = self.geometry.body.lo, self.geometry.body.hi
         tol = 1e-12
         for n, (e, place) in enumerate(zip(self.electrodes, self.electrode_placements())):
@@ -333,7 +364,7 @@ class Scene(Frozen):
         seen: set[int] = set()
         for k, layer in enumerate(self.layers):
             for e in layer:
-                if not 1 <= e <= len(self.electrodes):
+                if not 1 <= e <= len(self.electrodes) and not (from_file and e >= 1):  # a file's: checked on reading it
                     raise ValueError(f"layers[{k}] names electrode {e}, which does not exist")
                 if e in seen:
                     raise ValueError(f"layers[{k}]: electrode {e} is in more than one layer")

@@ -42,6 +42,7 @@ from cfsgen.solvers.mechanics.equilibrium import evaluator
 from cfsgen.solvers.mechanics.probes import DisplacementProbes
 from cfsgen.solvers.mechanics.records import FrameResult, record
 from cfsgen.solvers.mechanics.mesh import BodyMesh, body_mesh
+from cfsgen.solvers.mechanics.meshfile import scene_body_mesh
 from cfsgen.solvers.mechanics.newton import Evaluation, NewtonResult, TangentStore, newton, quasi_newton
 
 log = logging.getLogger(__name__)
@@ -93,7 +94,8 @@ class Mechanics:
         # (:meth:`factorizer_for`).
         self.factorize = factorize or default_factorizer(symmetric=True)
         self._general = None if factorize else default_factorizer(symmetric=False)
-        self.body: BodyMesh = body_mesh(scene, self.disc)
+        # a structured box mesh at the level, or the scene's mesh file (read and checked; the level is not used)
+        self.body: BodyMesh = body_mesh(scene, self.disc) if scene.geometry.mesh is None else scene_body_mesh(scene)
         q = self.disc.quadrature_order
         # the whole law, for point evaluations; cell forces go through self.solid
         self.law, self.law_numpy, self.params = material_law(scene.material)

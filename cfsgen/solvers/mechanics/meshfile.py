@@ -1,0 +1,394 @@
+"""A body from a gmsh mesh file: 27-node hexahedra and named physical groups, checked before any work.
+
+:func:`read_mesh_file` reads a gmsh MSH 4.1 file (with meshio) in a stated
+length unit and returns the :class:`~cfsgen.solvers.mechanics.mesh.BodyMesh`
+the mechanics takes: the corner nodes of the hexahedra as an skfem
+:class:`~skfem.MeshHex` (trilinear geometry, as the built-in meshes; the
+solvers put quadratic fields on it) and the facet sets of the file's
+surface groups under the names the built-in meshes use (``clamp``, ``tip``,
+``outer``, ``chamber``, ``electrode_<n>``).  :func:`scene_body_mesh` adds the
+checks against the scene (its layers' electrodes, its bounding box).
+:func:`write_mesh_file` writes a body mesh in the same form, as hexahedra of
+27 nodes with their physical groups (the built-in arm as a file, say).
+
+Physical groups (docs/meshes.md): ``body`` (volume), ``clamp`` and ``tip``
+(surfaces), ``electrode_1`` .. ``electrode_N`` (surfaces, numbered without
+gaps) and an optional ``chamber`` (a closed inner surface).  Every problem
+found is a :class:`MeshFileError` (a :class:`~cfsgen.config.ConfigError`:
+the commands report it as bad input, exit status 2) naming the file and the
+problem; reading the file does no other work and writes nothing.
+
+Not yet carried: curved elements (the 19 higher-order nodes of a hexahedron
+must lie where the trilinear map of its corners puts them; a file with
+curved elements is refused, not flattened) and 10-node tetrahedra (refused).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+from skfem import MeshHex
+
+from cfsgen.config import ConfigError, Scene
+from cfsgen.solvers.mechanics.mesh import BodyMesh
+
+__all__ = ["MeshFileError", "UNIT_SCALE", "GROUPS", "read_mesh_file", "scene_body_mesh", "write_mesh_file"]
+
+#: metres per unit of a mesh file's coordinates
+UNIT_SCALE = {"m": 1.0, "mm": 1e-3}
+#: the physical groups a mesh file needs (name: dimension); electrode_<n> (2) and chamber (2) besides
+GROUPS = {"body": 3, "clamp": 2, "tip": 2}
+_ELECTRODE = re.compile(r"^electrode_(\d+)$")
+
+# Reference coordinates (in [0, 1]^3) of the 27 nodes of a hexahedron in meshio's
+# order (the VTK triquadratic hexahedron; meshio converts gmsh's order on reading
+# and writing): 8 corners, 12 edge midpoints, 6 face centres, the centre.
+_CORNERS = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+_EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
+_FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 2, 6, 7), (0, 1, 2, 3), (4, 5, 6, 7))
+HEX27_REFERENCE = np.vstack([_CORNERS, [_CORNERS[list(e)].mean(0) for e in _EDGES],
+                             [_CORNERS[list(f)].mean(0) for f in _FACES], [[0.5, 0.5, 0.5]]])
+# the trilinear shape functions of the corners at those points, (27, 8), and their gradients (27, 8, 3)
+_S = np.prod(np.where(_CORNERS[None] == 1, HEX27_REFERENCE[:, None], 1 - HEX27_REFERENCE[:, None]), axis=2)
+_DS = np.stack([np.prod(np.where(_CORNERS[None] == 1, HEX27_REFERENCE[:, None], 1 - HEX27_REFERENCE[:, None])
+                        * (np.arange(3) != k) + (np.arange(3) == k) * np.where(_CORNERS[None] == 1, 1.0, -1.0), axis=2)
+                for k in range(3)], axis=2)
+# skfem's corner order: skfem corner i is meshio corner _TO_SKFEM[i]
+_TO_SKFEM = np.array([int(np.nonzero((_CORNERS == d).all(axis=1))[0][0]) for d in MeshHex().doflocs.T])
+# meshio's biquadratic quadrilateral: 4 corners, then 4 edge midpoints and the centre
+_QUADS = {"quad": 4, "quad9": 9}
+_LINEAR_HINT = ("in gmsh, mesh with second-order elements, complete: `gmsh -3 -order 2` with "
+                "Mesh.SecondOrderIncomplete = 0, or in a .geo file `Mesh.ElementOrder = 2; "
+                "Mesh.SecondOrderIncomplete = 0;`")
+_REFUSED_VOLUMES = {
+    "hexahedron": "its hexahedra are linear (8 nodes); cfsgen needs 27-node hexahedra: " + _LINEAR_HINT,
+    "hexahedron20": "its hexahedra have 20 nodes (incomplete second order); cfsgen needs 27-node hexahedra: " + _LINEAR_HINT,
+    "tetra": "its tetrahedra are linear (4 nodes); tetrahedra are not supported yet (10-node ones neither): "
+             "mesh the body with 27-node hexahedra (gmsh: recombine into hexahedra, then second order: " + _LINEAR_HINT + ")",
+    "tetra10": "10-node tetrahedra are not supported yet; mesh the body with 27-node hexahedra (gmsh: recombine "
+               "into hexahedra, then second order: " + _LINEAR_HINT + ")",
+}
+_REL_TOL = 1e-6  # geometric tolerance relative to an element's size (node positions, Jacobians, coincident faces)
+
+
+class MeshFileError(ConfigError):
+    """A mesh file cannot be used; the message names the file and the problem."""
+
+
+def read_mesh_file(path: str | Path, unit: str) -> BodyMesh:
+    """The body mesh of the gmsh MSH 4.1 file ``path``, coordinates in ``unit`` ("m" or "mm").
+
+    Raises :class:`MeshFileError` for every problem the module docstring
+    lists: an unreadable file or another format version, a missing or empty
+    group, a group of the wrong dimension, elements that are not 27-node
+    hexahedra, curved, inverted or degenerate elements, a surface group with
+    faces that are not faces of the body's hexahedra or not on its boundary,
+    overlapping electrodes, electrodes not numbered 1..N, a boundary that is
+    not closed, a chamber that is not a closed surface.
+    """
+    path = Path(path)
+
+    def bad(msg: str) -> MeshFileError:
+        return MeshFileError(f"mesh file {path}: {msg}")
+
+    if unit not in UNIT_SCALE:
+        raise bad(f"unit {unit!r}: the length unit of its coordinates must be given, 'm' or 'mm'")
+    m = _read(path, bad)
+    groups = _groups(m, bad)
+    hexes = _volume_cells(m, groups["body"], bad)
+    X = np.asarray(m.points, dtype=float)[:, :3]
+    corners = _check_elements(X, hexes, bad, unit)
+    used, t = np.unique(corners, return_inverse=True)
+    t = t.reshape(corners.shape)
+    mesh = MeshHex(np.ascontiguousarray(UNIT_SCALE[unit] * X[used].T), np.ascontiguousarray(t[:, _TO_SKFEM].T, dtype=np.int32))
+    local = np.full(X.shape[0], -1, dtype=np.int64)
+    local[used] = np.arange(used.size)
+    boundary = mesh.boundary_facets()
+    _check_closed(mesh, boundary, bad, unit)
+    facet_of = {tuple(f): i for i, f in enumerate(np.sort(mesh.facets, axis=0).T)}
+    on_boundary = np.zeros(mesh.facets.shape[1], dtype=bool)
+    on_boundary[boundary] = True
+    out: dict[str, np.ndarray] = {}
+    for name, blocks in groups.items():
+        if name == "body":
+            continue
+        facets = _surface_facets(m, name, blocks, local, facet_of, bad)
+        inside = np.count_nonzero(~on_boundary[facets])
+        if inside:
+            what = "electrode group" if name.startswith("electrode_") else "group"
+            raise bad(f"{what} {name!r} is not on the body's boundary: {inside} of its {facets.size} faces lie inside the body")
+        out[name] = facets
+    _check_disjoint(out, bad)
+    if "chamber" in out:
+        _check_closed_surface(mesh, out["chamber"], bad)
+    out["outer"] = np.setdiff1d(boundary, out.get("chamber", np.empty(0, dtype=boundary.dtype)))
+    order = ["clamp", "tip", "outer"] + (["chamber"] if "chamber" in out else []) + _electrode_names(out)
+    return BodyMesh(mesh=mesh, boundaries={k: out[k] for k in order})
+
+
+def scene_body_mesh(scene: Scene) -> BodyMesh:
+    """The body mesh of ``scene``'s ``geometry.mesh`` file, checked against the scene.
+
+    Besides :func:`read_mesh_file`'s checks: every electrode a layer names
+    is a group of the file, and ``geometry.body`` is the mesh's bounding box.
+    """
+    spec = scene.geometry.mesh
+    if spec is None:
+        raise ValueError(f"scene {scene.name!r} names no mesh file (geometry.mesh)")
+    body = read_mesh_file(spec.path, spec.unit)
+    n = len(body.electrode_names)
+    for k, layer in enumerate(scene.layers):
+        missing = [e for e in layer if e > n]
+        if missing:
+            have = f"electrode_1 .. electrode_{n}" if n else "no electrode groups"
+            raise MeshFileError(f"mesh file {spec.path}: layers[{k}] names electrode {missing[0]}, "
+                                f"and the file has {have}")
+    p = body.mesh.p
+    lo, hi = p.min(axis=1), p.max(axis=1)
+    box = scene.geometry.body
+    tol = _REL_TOL * float(np.max(hi - lo))
+    if np.max(np.abs(lo - box.lo)) > tol or np.max(np.abs(hi - box.hi)) > tol:
+        s = 1 / UNIT_SCALE[spec.unit]
+
+        def fmt(v):
+            return "(" + ", ".join(f"{s * x:.6g}" for x in v) + ")"
+
+        raise MeshFileError(f"mesh file {spec.path}: its bounding box is {fmt(lo)} .. {fmt(hi)} {spec.unit}, "
+                            f"geometry.body is {fmt(box.lo)} .. {fmt(box.hi)} {spec.unit}: set geometry.body "
+                            "to the mesh's bounding box")
+    return body
+
+
+def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: dict[str, np.ndarray] | None = None) -> None:
+    """Write ``body`` as a gmsh MSH 4.1 file of 27-node hexahedra, coordinates in ``unit``.
+
+    The higher-order nodes are placed by the trilinear map of each cell's
+    corners (the geometry the mechanics uses).  Physical groups: ``body``
+    (every cell) and one quadrilateral (9-node) surface group per entry of
+    ``groups`` (facet indices of ``body.mesh``; default: ``clamp``, ``tip``,
+    ``chamber`` if any and the electrodes of ``body.boundaries``).  Nodes
+    keep their numbers: the corners first, in ``body.mesh.p``'s order, so that
+    :func:`read_mesh_file` gives ``body.mesh`` back.
+    """
+    import meshio
+
+    mesh = body.mesh
+    if groups is None:
+        names = ["clamp", "tip"] + (["chamber"] if "chamber" in body.boundaries else []) + body.electrode_names
+        groups = {k: body.boundaries[k] for k in names}
+    X = mesh.p.T / UNIT_SCALE[unit]
+    corners = np.empty((mesh.t.shape[1], 8), dtype=np.int64)
+    corners[:, _TO_SKFEM] = mesh.t.T
+    # higher-order nodes: one per edge, face and cell of the mesh, shared between cells
+    edge_keys = np.sort(corners[:, np.array(_EDGES)], axis=2).reshape(-1, 2)
+    face_keys = np.sort(corners[:, np.array(_FACES)], axis=2).reshape(-1, 4)
+    ue, ie = np.unique(edge_keys, axis=0, return_inverse=True)
+    uf, if_ = np.unique(face_keys, axis=0, return_inverse=True)
+    n0, ne, nf, nc = X.shape[0], ue.shape[0], uf.shape[0], corners.shape[0]
+    points = np.vstack([X, X[ue].mean(axis=1), X[uf].mean(axis=1), X[corners].mean(axis=1)])
+    hex27 = np.hstack([corners, n0 + ie.reshape(nc, 12), n0 + ne + if_.reshape(nc, 6),
+                       (n0 + ne + nf + np.arange(nc))[:, None]])
+    # a face's nodes in the quad9 order: its corners as a cell face lists them, edge midpoints, centre
+    f_corners = np.sort(mesh.facets, axis=0).T
+    cells = [meshio.CellBlock("hexahedron27", hex27)]
+    physical, entity = [np.ones(nc, dtype=int)], [np.ones(nc, dtype=int)]
+    field_data = {"body": np.array([1, 3])}
+    dim_tags = np.zeros((points.shape[0], 2), dtype=int)
+    dim_tags[:] = (3, 1)
+    face_index = {tuple(k): i for i, k in enumerate(uf)}
+    edge_index = {tuple(k): i for i, k in enumerate(ue)}
+    for tag, (name, facets) in enumerate(groups.items(), start=2):
+        quads = []
+        for f in np.asarray(facets):
+            c = _cycle(mesh.facets[:, f])
+            mids = [n0 + edge_index[tuple(sorted((c[a], c[(a + 1) % 4])))] for a in range(4)]
+            quads.append(list(c) + mids + [n0 + ne + face_index[tuple(f_corners[f])]])
+        quads = np.array(quads, dtype=np.int64).reshape(-1, 9)
+        cells.append(meshio.CellBlock("quad9", quads))
+        physical.append(np.full(len(quads), tag))
+        entity.append(np.full(len(quads), tag))
+        field_data[name] = np.array([tag, 2])
+        dim_tags[quads[:, 8]] = (2, tag)  # each group's entity owns its faces' centre nodes
+    out = meshio.Mesh(points, cells, point_data={"gmsh:dim_tags": dim_tags},
+                      cell_data={"gmsh:physical": physical, "gmsh:geometrical": entity}, field_data=field_data)
+    meshio.write(str(path), out, file_format="gmsh", binary=False)
+
+
+# ---------------------------------------------------------------------------- reading
+def _read(path: Path, bad):
+    """The meshio mesh of ``path``, after checking that it is a gmsh file of format 4.1."""
+    import meshio
+
+    if not path.exists():
+        raise bad("it does not exist")
+    if not path.is_file():
+        raise bad("it is not a file")
+    with open(path, "rb") as f:
+        head = f.read(64).split()
+    if len(head) < 2 or head[0] != b"$MeshFormat":
+        raise bad("it is not a gmsh mesh file (no $MeshFormat header)")
+    version = head[1].decode(errors="replace")
+    if version != "4.1":
+        raise bad(f"its format version is {version}, cfsgen reads 4.1 (gmsh: Mesh.MshFileVersion = 4.1, or -format msh41)")
+    try:
+        return meshio.read(str(path), file_format="gmsh")
+    except Exception as err:  # meshio raises many kinds on a damaged file
+        raise bad(f"it cannot be read as a gmsh MSH 4.1 file ({type(err).__name__}: {err})") from None
+
+
+def _groups(m, bad) -> dict[str, list[int]]:
+    """Each physical group's cell blocks that hold its elements: ``{name: [block, ...]}``, checked."""
+    names = dict(m.field_data or {})
+    for name, dim in GROUPS.items():
+        if name not in names:
+            have = ", ".join(sorted(names)) or "none"
+            raise bad(f"it has no physical group {name!r} (the {'volume' if dim == 3 else 'surface'} group; "
+                      f"its groups: {have})")
+    numbers = sorted(int(_ELECTRODE.match(k).group(1)) for k in names if _ELECTRODE.match(k))
+    if numbers != list(range(1, len(numbers) + 1)):
+        gap = next(n for n in range(1, len(numbers) + 2) if n not in numbers)
+        raise bad(f"electrode groups must be numbered electrode_1 .. electrode_N without gaps; electrode_{gap} "
+                  f"is missing (the file has electrode_{', electrode_'.join(map(str, numbers))})")
+    out = {}
+    wanted = [*GROUPS, *(f"electrode_{n}" for n in numbers), *(["chamber"] if "chamber" in names else [])]
+    sets = m.cell_sets or {}
+    for name in wanted:
+        dim = int(np.asarray(names[name]).ravel()[1])
+        need = GROUPS.get(name, 2)
+        if dim != need:
+            raise bad(f"physical group {name!r} has dimension {dim}; it must be a {'volume (3)' if need == 3 else 'surface (2)'}")
+        blocks = [b for b, idx in enumerate(sets.get(name, [])) if idx is not None and len(idx)]
+        if not blocks:
+            raise bad(f"physical group {name!r} is empty (it has no elements)")
+        out[name] = blocks
+    return out
+
+
+def _volume_cells(m, blocks: list[int], bad) -> np.ndarray:
+    """The ``body`` group's 27-node hexahedra (n, 27) in meshio's order; other element kinds are refused."""
+    kinds = {m.cells[b].type for b in blocks}
+    for kind in sorted(kinds):
+        if kind in _REFUSED_VOLUMES:
+            raise bad(_REFUSED_VOLUMES[kind])
+        if kind != "hexahedron27":
+            raise bad(f"its 'body' group holds {kind} elements; cfsgen needs 27-node hexahedra")
+    return np.vstack([np.asarray(m.cells[b].data, dtype=np.int64) for b in blocks])
+
+
+def _where(X: np.ndarray, unit: str) -> str:
+    return "(" + ", ".join(f"{x:.6g}" for x in X) + f") {unit}"
+
+
+def _check_elements(X: np.ndarray, hexes: np.ndarray, bad, unit: str) -> np.ndarray:
+    """The corners (n, 8) of ``hexes`` after checking that no element is curved, inverted or degenerate."""
+    P = X[hexes]  # (n, 27, 3)
+    corners = P[:, :8]
+    size = np.max(np.linalg.norm(corners[:, :, None] - corners[:, None], axis=3), axis=(1, 2))  # largest diagonal
+    if np.any(size == 0):
+        k = int(np.argmax(size == 0))
+        raise bad(f"{np.count_nonzero(size == 0)} degenerate element(s) (all corners at one point), the first is "
+                  f"hexahedron {k + 1} of the 'body' group, at {_where(P[k, 0], unit)}")
+    J = np.einsum("eai,qak->eqik", corners, _DS)  # dX/dxi at the 27 nodes
+    det = np.linalg.det(J) / size[:, None] ** 3
+    tol = _REL_TOL
+    inverted = np.any(det < -tol, axis=1)
+    if inverted.any():
+        k = int(np.argmax(inverted))
+        raise bad(f"{np.count_nonzero(inverted)} inverted element(s) (negative Jacobian: nodes numbered the wrong way "
+                  f"round or a folded cell), the first is hexahedron {k + 1} of the 'body' group, centred at "
+                  f"{_where(corners[k].mean(0), unit)}")
+    flat = np.any(det <= tol, axis=1)
+    if flat.any():
+        k = int(np.argmax(flat))
+        raise bad(f"{np.count_nonzero(flat)} degenerate element(s) (zero volume at a node: collapsed edges or faces), "
+                  f"the first is hexahedron {k + 1} of the 'body' group, centred at {_where(corners[k].mean(0), unit)}")
+    off = np.max(np.linalg.norm(P - np.einsum("qa,eai->eqi", _S, corners), axis=2), axis=1) / size
+    if np.any(off > tol):
+        k = int(np.argmax(off > tol))
+        raise bad(f"{np.count_nonzero(off > tol)} curved element(s) (higher-order nodes off the straight-sided cell "
+                  f"by up to {np.max(off):.2g} of its size), the first is hexahedron {k + 1} of the 'body' group, "
+                  f"centred at {_where(corners[k].mean(0), unit)}; curved geometry is not carried yet: mesh with "
+                  "straight-sided elements (gmsh: Mesh.SecondOrderLinear = 1)")
+    return hexes[:, :8]
+
+
+def _check_closed(mesh: MeshHex, boundary: np.ndarray, bad, unit: str) -> None:
+    """The boundary is the closed surface of one glued body: no boundary faces at the same place
+    (volumes meshed apart, their nodes not merged) and every boundary edge on exactly two boundary faces."""
+    mid = mesh.p[:, mesh.facets[:, boundary]].mean(axis=1).T  # (nb, 3)
+    scale = float(np.max(np.ptp(mesh.p, axis=1)))
+    key = np.round(mid / (_REL_TOL * scale)).astype(np.int64)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    twins = counts[inverse.ravel()] > 1
+    if twins.any():
+        at = mid[np.argmax(twins)] / UNIT_SCALE[unit]
+        raise bad(f"the body's boundary is not closed: {np.count_nonzero(twins)} boundary faces lie inside the body, "
+                  f"in pairs at the same place (volumes meshed apart whose nodes are not merged, e.g. near "
+                  f"{_where(at, unit)}); glue them in gmsh (BooleanFragments, or Coherence) and mesh again")
+    edges = _facet_edges(mesh, boundary)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    if np.any(counts != 2):
+        raise bad(f"the body's boundary is not a closed surface: {np.count_nonzero(counts != 2)} of its edges lie on "
+                  "other than two boundary faces (bodies touching along an edge, or elements that do not share "
+                  "their faces' nodes)")
+
+
+def _facet_edges(mesh: MeshHex, facets: np.ndarray) -> np.ndarray:
+    """The 4 edges of each facet (4 n, 2), corners sorted."""
+    out = []
+    for f in np.asarray(facets):
+        c = _cycle(mesh.facets[:, f])
+        out += [sorted((c[a], c[(a + 1) % 4])) for a in range(4)]
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+def _cycle(corners: np.ndarray) -> list[int]:
+    """A hexahedron facet's 4 corner nodes in cyclic order: skfem keeps them as its reference
+    facets list them, which are cycles (facets are built without sorting;
+    tests/solvers/mechanics/test_meshfile.py checks it)."""
+    return [int(v) for v in corners]
+
+
+def _surface_facets(m, name: str, blocks: list[int], local: np.ndarray, facet_of: dict, bad) -> np.ndarray:
+    """The facet indices (sorted, unique) of surface group ``name``'s quadrilaterals."""
+    rows = []
+    for b in blocks:
+        kind = m.cells[b].type
+        if kind not in _QUADS:
+            raise bad(f"physical group {name!r} holds {kind} elements; its faces must be quadrilaterals (faces of the "
+                      "body's hexahedra)")
+        rows.append(np.asarray(m.cells[b].data, dtype=np.int64)[:, :4])
+    corners = np.vstack(rows)
+    ids = local[corners]
+    out = np.array([facet_of.get(tuple(sorted(r)), -1) if np.all(r >= 0) else -1 for r in ids], dtype=np.int64)
+    missing = np.count_nonzero(out < 0)
+    if missing:
+        raise bad(f"physical group {name!r}: {missing} of its {out.size} faces are not faces of the body's hexahedra")
+    return np.unique(out)
+
+
+def _electrode_names(groups: dict) -> list[str]:
+    return sorted((k for k in groups if _ELECTRODE.match(k)), key=lambda k: int(k.split("_")[1]))
+
+
+def _check_disjoint(groups: dict[str, np.ndarray], bad) -> None:
+    """No two electrodes share a face, and clamp and tip are apart."""
+    names = _electrode_names(groups)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            shared = np.intersect1d(groups[a], groups[b]).size
+            if shared:
+                raise bad(f"electrodes {a!r} and {b!r} overlap: they share {shared} faces")
+    shared = np.intersect1d(groups["clamp"], groups["tip"]).size
+    if shared:
+        raise bad(f"groups 'clamp' and 'tip' share {shared} faces")
+
+
+def _check_closed_surface(mesh: MeshHex, facets: np.ndarray, bad) -> None:
+    """The chamber group is a closed surface (every edge on exactly two of its faces): the gas law needs its volume."""
+    _, counts = np.unique(_facet_edges(mesh, facets), axis=0, return_counts=True)
+    if np.any(counts != 2):
+        raise bad(f"physical group 'chamber' is not a closed surface: {np.count_nonzero(counts != 2)} of its edges lie "
+                  "on other than two of its faces (the chamber's volume, which the gas law needs, is not defined)")
