@@ -102,8 +102,15 @@ def sim(
         sc = resolved.scene
         ld = resolve_load(sc, family, set_, frames)
         resolve_threads(threads)  # a bad value fails here, before any work
+        if sc.geometry.mesh is not None:  # a body from a mesh file: read and checked before any work
+            from cfsgen.solvers.mechanics.meshfile import scene_body_mesh
+
+            scene_body_mesh(sc)
     except ConfigError as err:
         sim_fail(str(err))
+    if sc.geometry.mesh is not None and not mechanics_only:
+        sim_fail(f"geometry.mesh: readouts of a body from a mesh file are not computed yet ({sc.geometry.mesh.path}); "
+                 "use --mechanics-only")
     if not mechanics_only and not sc.readout_pairs():
         sim_fail(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --mechanics-only")
     out = out or Path(f"{sc.name}-{ld.family}.nc")

@@ -121,6 +121,16 @@ def check_inputs(
         raise InputError(f"--family: scene {sc.name!r} has no family {family!r}; it has {', '.join(sc.families)}")
     if capacitance and not sc.readout_pairs():
         raise InputError(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --no-capacitance")
+    if sc.geometry.mesh is not None:  # a body from a mesh file: read and checked before any work
+        from cfsgen.solvers.mechanics.meshfile import scene_body_mesh
+
+        try:
+            scene_body_mesh(sc)
+        except ConfigError as err:
+            raise InputError(str(err)) from None
+        if capacitance:
+            raise InputError(f"geometry.mesh: readouts of a body from a mesh file are not computed yet "
+                             f"({sc.geometry.mesh.path}); use --no-capacitance")
     try:
         rg = load_ranges(ranges) if ranges is not None else SamplingRanges()
         base = FAMILIES[family]()

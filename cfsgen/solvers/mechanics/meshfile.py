@@ -211,6 +211,9 @@ def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: d
         entity.append(np.full(len(quads), tag))
         field_data[name] = np.array([tag, 2])
         dim_tags[quads[:, 8]] = (2, tag)  # each group's entity owns its faces' centre nodes
+    lost = [name for name, (tag, _) in field_data.items() if tag > 1 and not np.any(np.all(dim_tags == (2, tag), axis=1))]
+    if lost:  # meshio gives an entity one physical group, and an entity lives on its own nodes
+        raise ValueError(f"write_mesh_file: groups {lost} share every face with a later group; such files are not written")
     out = meshio.Mesh(points, cells, point_data={"gmsh:dim_tags": dim_tags},
                       cell_data={"gmsh:physical": physical, "gmsh:geometrical": entity}, field_data=field_data)
     meshio.write(str(path), out, file_format="gmsh", binary=False)

@@ -1,0 +1,323 @@
+"""A body from a gmsh mesh file: the built-in arm through a file gives the built-in arm's mechanics,
+and every kind of bad file is refused before any work, naming the file and the problem."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pytest
+from skfem import MeshHex
+
+from cfsgen.config import Bending, ConfigError, merge_tables, validate_scene
+from cfsgen.scenes import arm, load_scene
+from cfsgen.solvers.mechanics import Mechanics
+from cfsgen.solvers.mechanics.mesh import BodyMesh, _named_boundaries, body_mesh
+from cfsgen.solvers.mechanics.meshfile import (
+    HEX27_REFERENCE,
+    MeshFileError,
+    read_mesh_file,
+    scene_body_mesh,
+    write_mesh_file,
+)
+from tests.conftest import arm_at, subprocess_env
+
+
+def file_scene(path: Path, unit: str, base=None):
+    """The arm (or ``base``) with its body from ``path``."""
+    sc = base or arm()
+    return validate_scene(merge_tables(sc.model_dump(mode="python"),
+                                       {"electrodes": [], "geometry": {"mesh": {"path": str(path), "unit": unit}}}))
+
+
+@pytest.fixture(scope="module")
+def small():
+    """The arm's level-0 body (1 x 1 x 10 cells, electrodes on facets)."""
+    return body_mesh(arm_at(0), align_electrodes=True)
+
+
+def refused(path: Path, unit: str = "m") -> str:
+    with pytest.raises(MeshFileError) as err:
+        read_mesh_file(path, unit)
+    msg = str(err.value)
+    assert msg.startswith(f"mesh file {path}: "), msg
+    return msg
+
+
+def write_cells(path: Path, points: np.ndarray, blocks: list[tuple[str, np.ndarray, str]], names: dict[str, int] | None = None,
+                fmt: str = "gmsh"):
+    """A gmsh file of ``blocks`` (meshio cell type, nodes, physical group); ``names``: extra groups (name: dim) without elements."""
+    cells, phys, dim_tags, field = [], [], np.tile([3, 1], (len(points), 1)), {}
+    for tag, (kind, data, name) in enumerate(blocks, start=1):
+        cells.append(meshio.CellBlock(kind, data))
+        dim = 3 if kind.startswith(("hexa", "tetra")) else 2
+        phys.append(np.full(len(data), tag))
+        field[name] = np.array([tag, dim])
+        dim_tags[data[:, -1]] = (dim, tag)
+    for k, (name, dim) in enumerate((names or {}).items(), start=len(blocks) + 1):
+        field[name] = np.array([k, dim])
+    mesh = meshio.Mesh(points, cells, point_data={"gmsh:dim_tags": dim_tags},
+                       cell_data={"gmsh:physical": phys, "gmsh:geometrical": phys}, field_data=field)
+    meshio.write(str(path), mesh, file_format=fmt, binary=False)
+
+
+def hex27_file(tmp_path: Path, body: BodyMesh) -> meshio.Mesh:
+    path = tmp_path / "full.msh"
+    write_mesh_file(body, path)
+    return meshio.read(str(path))
+
+
+def blocks_of(m: meshio.Mesh) -> list[tuple[str, np.ndarray, str]]:
+    """The blocks of a file written by write_mesh_file with their group names."""
+    name_of = {int(v[0]): k for k, v in m.field_data.items()}
+    return [(b.type, b.data, name_of[int(t[0])]) for b, t in zip(m.cells, m.cell_data["gmsh:physical"])]
+
+
+# ------------------------------------------------------------------ the arm through a file
+def test_hex27_node_order_matches_the_trilinear_reference():
+    """The 27 reference points: corners, edge midpoints, face centres, centre, all distinct."""
+    assert HEX27_REFERENCE.shape == (27, 3)
+    assert np.unique(HEX27_REFERENCE, axis=0).shape[0] == 27
+    assert np.allclose(HEX27_REFERENCE[20:26].mean(axis=0), 0.5) and np.allclose(HEX27_REFERENCE[26], 0.5)
+
+
+def test_skfem_facets_are_cycles(small):
+    """The writer and the closedness checks take a facet's corners as a cycle: consecutive corners share an edge."""
+    m = small.mesh
+    edges = set(map(tuple, np.sort(m.edges, axis=0).T))
+    assert all(tuple(sorted((f[a], f[(a + 1) % 4]))) in edges for f in m.facets.T for a in range(4))
+
+
+def test_arm_written_and_read_back_is_the_same_mesh(tmp_path, small):
+    path = tmp_path / "arm.msh"
+    write_mesh_file(small, path, "mm")
+    back = read_mesh_file(path, "mm")
+    assert np.array_equal(back.mesh.t, small.mesh.t) and np.array_equal(back.mesh.facets, small.mesh.facets)
+    assert np.max(np.abs(back.mesh.p - small.mesh.p)) < 1e-15
+    assert list(back.boundaries) == list(small.boundaries)
+    for name, facets in small.boundaries.items():
+        assert np.array_equal(back.boundaries[name], facets), name
+    assert len(back.electrode_names) == 16
+
+
+def test_arm_from_a_file_bends_as_the_builtin_arm(tmp_path):
+    """The paper's bending example, 3 frames at the default mechanics level (3 x 3 x 15 cells):
+    the same mesh through a file in m gives the same tip bit for bit; in mm, within rounding."""
+    sc = arm()
+    load = Bending(frames=3)
+    ref = np.array([f.tip_displacement for f in Mechanics(sc).episode(load)])
+    body = body_mesh(sc)
+    for unit in ("m", "mm"):
+        path = tmp_path / f"arm-{unit}.msh"
+        write_mesh_file(body, path, unit)
+        mech = Mechanics(file_scene(path, unit))
+        assert mech.n_dofs == 4557
+        tip = np.array([f.tip_displacement for f in mech.episode(load)])
+        assert np.abs(ref[-1]).max() > 0.1  # m: the tip moved
+        if unit == "m":
+            assert np.array_equal(tip, ref)
+        else:
+            assert np.max(np.abs(tip - ref)) < 1e-12 * np.max(np.abs(ref))
+
+
+def test_mesh_path_is_relative_to_the_toml_file(tmp_path, small):
+    (tmp_path / "m").mkdir()
+    write_mesh_file(small, tmp_path / "m" / "arm.msh", "m")
+    cfg = tmp_path / "m" / "arm.toml"
+    cfg.write_text('base = "arm"\nelectrodes = []\n[geometry.mesh]\npath = "arm.msh"\nunit = "m"\n')
+    sc = load_scene(cfg)
+    assert Path(sc.geometry.mesh.path) == tmp_path / "m" / "arm.msh"
+    assert len(scene_body_mesh(sc).electrode_names) == 16
+
+
+# ------------------------------------------------------------------ bad files
+def test_missing_length_unit_is_a_config_error(tmp_path):
+    cfg = tmp_path / "arm.toml"
+    cfg.write_text('base = "arm"\nelectrodes = []\n[geometry.mesh]\npath = "arm.msh"\n')
+    with pytest.raises(ConfigError, match=r"geometry.mesh.unit: mesh file .*arm.msh: the length unit of its coordinates is missing"):
+        load_scene(cfg)
+    with pytest.raises(ConfigError, match="geometry.mesh.unit: Input should be 'm' or 'mm'"):
+        file_scene(tmp_path / "arm.msh", "cm")
+
+
+def test_config_electrodes_and_mesh_electrodes_exclude_each_other(tmp_path):
+    data = merge_tables(arm().model_dump(mode="python"), {"geometry": {"mesh": {"path": "a.msh", "unit": "m"}}})
+    with pytest.raises(ConfigError, match="electrodes: a body from a mesh file takes its electrodes from the file"):
+        validate_scene(data)
+
+
+def test_missing_file_and_other_formats(tmp_path, small):
+    assert "it does not exist" in refused(tmp_path / "none.msh")
+    (tmp_path / "text.msh").write_text("hello\n")
+    assert "not a gmsh mesh file" in refused(tmp_path / "text.msh")
+    m = hex27_file(tmp_path, small)
+    write_cells(tmp_path / "old.msh", m.points, blocks_of(m), fmt="gmsh22")
+    assert "format version is 2.2, cfsgen reads 4.1" in refused(tmp_path / "old.msh")
+
+
+@pytest.mark.parametrize("group", ["body", "clamp", "tip"])
+def test_missing_group(tmp_path, small, group):
+    m = hex27_file(tmp_path, small)
+    write_cells(tmp_path / "bad.msh", m.points, [b for b in blocks_of(m) if b[2] != group])
+    assert f"it has no physical group {group!r}" in refused(tmp_path / "bad.msh")
+
+
+def test_empty_group(tmp_path, small):
+    m = hex27_file(tmp_path, small)
+    write_cells(tmp_path / "bad.msh", m.points, [b for b in blocks_of(m) if b[2] != "tip"], names={"tip": 2})
+    assert "physical group 'tip' is empty" in refused(tmp_path / "bad.msh")
+
+
+def test_group_of_the_wrong_dimension(tmp_path, small):
+    m = hex27_file(tmp_path, small)
+    blocks = [b for b in blocks_of(m) if b[2] != "clamp"]
+    write_cells(tmp_path / "bad.msh", m.points, blocks + [("hexahedron27", blocks[0][1][:1], "clamp")])
+    assert "physical group 'clamp' has dimension 3; it must be a surface (2)" in refused(tmp_path / "bad.msh")
+
+
+def test_electrodes_numbered_with_a_gap(tmp_path, small):
+    m = hex27_file(tmp_path, small)
+    write_cells(tmp_path / "bad.msh", m.points, [b for b in blocks_of(m) if b[2] != "electrode_3"])
+    assert "electrode_3 is missing" in refused(tmp_path / "bad.msh")
+
+
+def test_electrode_not_on_the_boundary(tmp_path, small):
+    inner = np.setdiff1d(np.arange(small.mesh.facets.shape[1]), small.mesh.boundary_facets())[:2]
+    write_mesh_file(small, tmp_path / "bad.msh", groups={**_groups(small), "electrode_2": inner})
+    msg = refused(tmp_path / "bad.msh")
+    assert "electrode group 'electrode_2' is not on the body's boundary: 2 of its 2 faces lie inside the body" in msg
+
+
+def test_overlapping_electrodes(tmp_path, small):
+    g = _groups(small)
+    g["electrode_2"] = np.union1d(g["electrode_2"], g["electrode_1"][:1])
+    write_mesh_file(small, tmp_path / "bad.msh", groups=g)
+    assert "electrodes 'electrode_1' and 'electrode_2' overlap: they share 1 faces" in refused(tmp_path / "bad.msh")
+
+
+def _groups(body: BodyMesh) -> dict[str, np.ndarray]:
+    return {k: v for k, v in body.boundaries.items() if k != "outer"}
+
+
+def _mirrored(body: BodyMesh, cell: int) -> BodyMesh:
+    """``body`` with one cell's corners numbered the wrong way round (mirrored in its first axis)."""
+    ref = MeshHex().doflocs.T
+    perm = [int(np.nonzero((ref == [1 - d[0], d[1], d[2]]).all(axis=1))[0][0]) for d in ref]
+    t = body.mesh.t.copy()
+    t[:, cell] = t[perm, cell]
+    mesh = MeshHex(body.mesh.p, t)
+    return BodyMesh(mesh=mesh, boundaries=_named_boundaries(mesh, arm_at(0)))
+
+
+def test_inverted_element(tmp_path, small):
+    write_mesh_file(_mirrored(small, 4), tmp_path / "bad.msh")
+    msg = refused(tmp_path / "bad.msh")
+    assert "1 inverted element(s) (negative Jacobian" in msg and "hexahedron 5 of the 'body' group" in msg
+
+
+def test_degenerate_element(tmp_path, small):
+    p = small.mesh.p.copy()
+    tip_corner = int(np.argmin(p[2] + 1e-3 * p[0] + 1e-3 * p[1]))  # a corner of the tip face, only in the last cell
+    column = np.nonzero((p[0] == p[0, tip_corner]) & (p[1] == p[1, tip_corner]))[0]
+    p[2, tip_corner] = np.sort(p[2, column])[1]  # onto its neighbour along the body: that cell's edge collapses
+    mesh = MeshHex(p, small.mesh.t)
+    write_mesh_file(BodyMesh(mesh=mesh, boundaries=small.boundaries), tmp_path / "bad.msh")
+    assert "1 degenerate element(s) (zero volume at a node" in refused(tmp_path / "bad.msh")
+
+
+def test_curved_element_is_refused_not_flattened(tmp_path, small):
+    m = hex27_file(tmp_path, small)
+    pts = m.points.copy()
+    pts[m.cells[0].data[3, 26]] += (0.01, 0.0, 0.0)  # the centre node of one cell, 1 cm off
+    write_cells(tmp_path / "bad.msh", pts, blocks_of(m))
+    msg = refused(tmp_path / "bad.msh")
+    assert "1 curved element(s)" in msg and "curved geometry is not carried yet" in msg
+
+
+def test_linear_and_incomplete_hexahedra(tmp_path, small):
+    m = hex27_file(tmp_path, small)
+    for kind, n in (("hexahedron", 8), ("hexahedron20", 20)):
+        blocks = [(kind, b[1][:, :n], "body") if b[2] == "body" else b for b in blocks_of(m)]
+        write_cells(tmp_path / f"{kind}.msh", m.points, blocks)
+        msg = refused(tmp_path / f"{kind}.msh")
+        assert f"{n} nodes" in msg
+        assert "-order 2" in msg and "Mesh.ElementOrder = 2" in msg and "Mesh.SecondOrderIncomplete = 0" in msg
+
+
+def test_tetrahedra_are_not_supported_yet(tmp_path):
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    edges = [(0, 1), (1, 2), (0, 2), (0, 3), (2, 3), (1, 3)]  # meshio's tetra10 order
+    pts10 = np.vstack([pts, [pts[list(e)].mean(0) for e in edges]])
+    clamp, tip = np.array([[0, 1, 2, 4, 5, 6]]), np.array([[0, 1, 3, 4, 9, 7]])
+    for kind, cell in (("tetra10", np.arange(10)[None]), ("tetra", np.arange(4)[None])):
+        write_cells(tmp_path / f"{kind}.msh", pts10, [(kind, cell, "body"), ("triangle6", clamp, "clamp"),
+                                                      ("triangle6", tip, "tip")])
+        msg = refused(tmp_path / f"{kind}.msh")
+        if kind == "tetra10":
+            assert "10-node tetrahedra are not supported yet" in msg
+        else:
+            assert "linear (4 nodes)" in msg and "-order 2" in msg
+
+
+def test_boundary_not_closed(tmp_path, small):
+    """Two halves meshed apart, their nodes at the joint not merged: a crack of boundary faces inside the body."""
+    m = small.mesh
+    lower = m.p[2, m.t].mean(axis=0) < -0.5  # cells below the joint z = -0.5 m
+    joint = np.nonzero(np.abs(m.p[2] + 0.5) < 1e-12)[0]
+    twin = np.arange(m.p.shape[1])
+    twin[joint] = m.p.shape[1] + np.arange(joint.size)
+    t = m.t.copy()
+    t[:, lower] = twin[t[:, lower]]
+    cracked = MeshHex(np.hstack([m.p, m.p[:, joint]]), t)
+    write_mesh_file(BodyMesh(mesh=cracked, boundaries=_named_boundaries(cracked, arm_at(0))), tmp_path / "bad.msh")
+    msg = refused(tmp_path / "bad.msh")
+    at_joint = np.count_nonzero(np.all(np.abs(m.p[2, m.facets] + 0.5) < 1e-12, axis=0))  # the section's faces
+    assert at_joint == 9
+    assert f"the body's boundary is not closed: {2 * at_joint} boundary faces lie inside the body" in msg
+    assert "near (-0.0325, -0.0325, -0.5) m" in msg
+
+
+def test_chamber_that_is_not_closed(tmp_path, small):
+    g = _groups(small)
+    g["chamber"] = g.pop("electrode_16")  # an open patch of the outer surface
+    write_mesh_file(small, tmp_path / "bad.msh", groups=g)
+    assert "physical group 'chamber' is not a closed surface" in refused(tmp_path / "bad.msh")
+
+
+def test_scene_checks_layers_and_bounding_box(tmp_path, small):
+    g = {k: v for k, v in _groups(small).items() if k in ("clamp", "tip") or int(k.split("_")[-1]) <= 8}
+    path = tmp_path / "eight.msh"
+    write_mesh_file(small, path, "mm", groups=g)
+    with pytest.raises(MeshFileError, match=r"layers\[2\] names electrode 9, and the file has electrode_1 .. electrode_8"):
+        scene_body_mesh(file_scene(path, "mm"))
+    write_mesh_file(small, path, "m")
+    with pytest.raises(MeshFileError, match=r"its bounding box is \(-0.05, -0.05, -1\) .. \(0.05, 0.05, 0\) mm, "
+                       r"geometry.body is \(-50, -50, -1000\) .. \(50, 50, 0\) mm"):
+        scene_body_mesh(file_scene(path, "mm"))  # a file in m read as mm
+
+
+def test_cfs_sim_refuses_a_bad_mesh_before_work(tmp_path, small):
+    """Exit 2, one line naming the file and the problem, nothing written; a good file runs only mechanics-only."""
+    g = _groups(small)
+    g["electrode_2"] = np.union1d(g["electrode_2"], g["electrode_1"][:1])
+    write_mesh_file(small, tmp_path / "bad.msh", groups=g)
+    cfg = tmp_path / "arm.toml"
+    cfg.write_text('base = "arm"\nelectrodes = []\n[geometry.mesh]\npath = "bad.msh"\nunit = "m"\n')
+    out = tmp_path / "never.nc"
+
+    def run(*extra):
+        return subprocess.run([sys.executable, "-m", "cfsgen.sim_main", "arm", "bending", "--config", str(cfg), "--out",
+                               str(out), "-q", *extra], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                              env=subprocess_env())
+
+    r = run("--mechanics-only")
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip() == f"cfs-sim: error: mesh file {tmp_path / 'bad.msh'}: electrodes 'electrode_1' and 'electrode_2' overlap: they share 1 faces"
+    assert not out.exists()
+    write_mesh_file(small, tmp_path / "bad.msh")
+    r = run()
+    assert r.returncode == 2 and "readouts of a body from a mesh file are not computed yet" in r.stderr
+    assert "--mechanics-only" in r.stderr and not out.exists()
