@@ -7,7 +7,7 @@ import json
 from dataclasses import dataclass
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_serializer, model_validator
 
 from cfsgen.config.base import ConfigError, Frozen, format_validation_error
 from cfsgen.config.loads import FAMILIES
@@ -75,6 +75,14 @@ class Geometry(Frozen):
     clamp: Literal["z-", "z+"] = "z+"
     tip: Literal["z-", "z+"] = "z-"
     mesh: MeshFile | None = None
+
+    @model_serializer(mode="wrap")
+    def _no_mesh_no_key(self, handler):
+        # a box body dumps (and so hashes: config_hash, caches, datasets) as before ``mesh`` existed
+        data = handler(self)
+        if self.mesh is None:
+            data.pop("mesh", None)
+        return data
 
     @model_validator(mode="after")
     def _chamber_inside(self) -> "Geometry":

@@ -154,7 +154,8 @@ def load_scene(path: str | Path) -> Scene:
 
     The file either holds a complete scene, or names a built-in scene with
     ``base = "arm"`` and overrides some of its tables (merged recursively).
-    A relative ``geometry.mesh.path`` is relative to the TOML file's folder.
+    A relative ``geometry.mesh.path`` is relative to the TOML file's folder (made absolute here,
+    so that a worker process in another folder reads the same file).
     """
     path = Path(path)
     data = read_toml(path, "config file")
@@ -166,5 +167,5 @@ def load_scene(path: str | Path) -> Scene:
             raise ConfigError(f"invalid configuration in {path}:\n  base: {err.args[0]}") from None
     mesh = data.get("geometry", {}).get("mesh") if isinstance(data.get("geometry"), dict) else None
     if isinstance(mesh, dict) and isinstance(mesh.get("path"), str) and mesh["path"] and not Path(mesh["path"]).is_absolute():
-        data["geometry"] = {**data["geometry"], "mesh": {**mesh, "path": str(path.parent / mesh["path"])}}
+        data["geometry"] = {**data["geometry"], "mesh": {**mesh, "path": str((path.parent / mesh["path"]).absolute())}}
     return validate_scene(data, str(path))

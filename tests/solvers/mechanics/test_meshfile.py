@@ -143,6 +143,18 @@ def test_missing_length_unit_is_a_config_error(tmp_path):
         file_scene(tmp_path / "arm.msh", "cm")
 
 
+def test_box_scenes_dump_and_hash_as_before_mesh_files():
+    """No ``mesh`` key for a box body, so that config hashes (caches, datasets, shipped anchors) are unchanged."""
+    from cfsgen.config import config_hash
+    from cfsgen.scenes import actuator
+
+    assert "mesh" not in arm().model_dump(mode="json")["geometry"]
+    assert (config_hash(arm()), config_hash(actuator())) == ("97824d8bb4264758", "361e1303275969eb")
+    sc = file_scene(Path("a.msh"), "mm")
+    assert sc.model_dump(mode="json")["geometry"]["mesh"] == {"path": "a.msh", "unit": "mm"}
+    assert validate_scene(sc.model_dump(mode="python")) == sc
+
+
 def test_config_electrodes_and_mesh_electrodes_exclude_each_other(tmp_path):
     data = merge_tables(arm().model_dump(mode="python"), {"geometry": {"mesh": {"path": "a.msh", "unit": "m"}}})
     with pytest.raises(ConfigError, match="electrodes: a body from a mesh file takes its electrodes from the file"):
