@@ -18,7 +18,7 @@ from cfsgen.solvers.bem.surface import SurfaceSettings
 __all__ = ["surface_settings", "is_surface_level", "settings_key", "REFINEMENTS", "SURFACE_VERSION"]
 
 # bump when a change of the surface solver changes its numbers (invalidates shards and rest caches)
-SURFACE_VERSION = "surface-1"
+SURFACE_VERSION = "surface-2"
 
 #: halvings of every panel size per preset
 REFINEMENTS = {"surface": 0, "surface-x2": 1, "surface-x4": 2}

@@ -91,3 +91,27 @@ def test_degenerate_panel_fails_the_frame(slab):
     with pytest.raises(SurfaceGeometryError) as err:
         sysm.solve(nodes)
     assert err.value.reason == "degenerate_panel"
+
+
+def test_kept_factorisation_gives_the_fresh_solution():
+    """Frames corrected with a kept factorisation (KeptFactor) equal fresh LU solves within the solve tolerance.
+
+    A slab bent step by step (x -> x + a x^2 e_z, a up to 0.3 /m: the top face's slope up to 0.6):
+    the first frame is factorised, the next ones corrected (measured 5-8 steps).  K agrees with a
+    fresh solve within 1e-9 of its largest entry (the residual stops at 1e-10 of the right-hand side;
+    measured 4.5e-13 to 1.9e-12).
+    """
+    from cfsgen.solvers.bem.surface import KeptFactor
+
+    sysm = SurfaceSystem(_slab(), ST)
+    X = sysm.patches.nodes
+    kept = KeptFactor()
+    steps = []
+    for a in (0.1, 0.15, 0.2, 0.25, 0.3):
+        nodes = X.copy()
+        nodes[..., 2] += a * X[..., 0] ** 2
+        r = sysm.solve(nodes, kept=kept)
+        fresh = sysm.solve(nodes)
+        steps.append(r.iterations)
+        assert np.abs(r.K - fresh.K).max() <= 1e-9 * np.abs(fresh.K).max()
+    assert kept.factorisations == 1 and steps[0] == 0 and all(0 < s <= ST.max_corrections for s in steps[1:])

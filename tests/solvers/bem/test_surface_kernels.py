@@ -100,10 +100,69 @@ def test_threads_give_the_same_matrix():
     S, D = sysm.assemble(g)
     n = len(sysm)
     S1, D1 = np.empty((n, n)), np.empty((n, n))
-    gp, gw = sysm.near_rule
-    dp, dw = sysm.self_rule
-    st = sysm.settings
-    assemble_rows(g["centre"], g["normal"], g["nodes"], sysm.panels.box, sysm.panels.kind, g["centre"], g["diam"],
-                  g["far_x"], g["far_w"], g["far2_x"], g["far2_w"], gp, gw, dp, dw, st.far_ratio, np.inf,
-                  st.near_ratio, st.max_depth, 0, n, S1, D1)
+    assemble_rows(*sysm.assembly_args(g), 0, n, S1, D1)
     assert np.array_equal(S, S1) and np.array_equal(D, D1)
+
+
+def test_panel_points_rows_numba_twin():
+    """The geometry's numba point map (kernels.panel_points_rows) equals quadrature.panel_points to rounding."""
+    from cfsgen.solvers.bem.surface.kernels import panel_points_rows
+
+    p = sphere_patches(1.0, 1)
+    rng = np.random.default_rng(1)
+    nodes = np.ascontiguousarray(p.nodes[:3] + 0.05 * rng.standard_normal((3, 9, 3)))
+    box = np.array([[0.2, 0.7, 0.1, 0.4], [0.0, 1.0, 0.0, 1.0], [0.5, 0.6, 0.0, 0.3]])
+    kind = np.array([[0, 0], [1, 2], [3, 3]])
+    uv = rng.random((7, 2))
+    x, J = np.empty((3, 7, 3)), np.empty((3, 7, 3))
+    panel_points_rows(nodes, box, kind, uv, 0, 3, x, J)
+    x2, nrm, jw = panel_points(nodes, box, kind, uv)
+    assert np.allclose(x, x2, rtol=0, atol=1e-14)
+    assert np.allclose(np.linalg.norm(J, axis=-1), jw, rtol=1e-13, atol=0)
+    assert np.allclose(J / np.linalg.norm(J, axis=-1)[..., None], nrm, rtol=0, atol=1e-13)
+
+
+def test_point_terms_against_numpy():
+    """The vectorised far-field loop (kernels.point_terms) against the formula written in numpy."""
+    from cfsgen.solvers.bem.surface.kernels import point_terms
+
+    rng = np.random.default_rng(2)
+    p = rng.standard_normal((4, 50))
+    p[3] = np.abs(p[3])
+    x, n = np.array([3.0, -1.0, 2.0]), np.array([0.0, 0.6, 0.8])
+    s, d = np.empty(50), np.empty(50)
+    point_terms(*x, *n, p[0], p[1], p[2], p[3], s, d)
+    r = x[:, None] - p[:3]
+    dist = np.linalg.norm(r, axis=0)
+    assert np.allclose(s, p[3] / dist, rtol=1e-14, atol=0)
+    assert np.allclose(d, p[3] * (n @ r) / dist**3, rtol=1e-13, atol=1e-16)
+
+
+@pytest.mark.parametrize("levels", [0, 1, 3])
+def test_near_trees_change_nothing_but_cost(levels):
+    """The near pieces computed once per panel (tree_levels) are _near's own: S and D agree to rounding at any depth."""
+    from dataclasses import replace
+
+    st = SurfaceSettings(h_max=1.0, h_edge=0.2, h_body=0.4)
+    ref = SurfaceSystem(_slab(), st)
+    S0, D0 = ref.assemble(ref._ref_geometry)
+    sysm = SurfaceSystem(_slab(), replace(st, tree_levels=levels))
+    S, D = sysm.assemble(sysm._ref_geometry)
+    assert np.abs(S - S0).max() <= 1e-13 * np.abs(S0).max()
+    assert np.abs(D - D0).max() <= 1e-13 * np.abs(D0).max()
+
+
+def test_system_rows_are_those_of_s_and_d():
+    """assemble_system writes each dielectric row as its interface condition and keeps the electrode rows of D."""
+    sysm = SurfaceSystem(_slab(), SurfaceSettings(h_max=1.0, h_edge=0.2, h_body=0.4))
+    g = sysm._ref_geometry
+    S, D = sysm.assemble(g)
+    A, D_on = sysm.assemble_system(g)
+    on = sysm.panels.electrode >= 0
+    off = np.flatnonzero(~on)
+    A2 = S.copy()
+    A2[off] = -sysm.kappa[off, None] * D[off]
+    A2[off, off] += sysm.b_self[off]
+    assert on.any() and off.size
+    assert np.array_equal(A, A2)
+    assert np.array_equal(D_on, D[on])

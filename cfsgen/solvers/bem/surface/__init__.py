@@ -43,6 +43,7 @@ episode should record ``str(err)`` as the frame's failure reason.
 from cfsgen.solvers.bem.surface.geometry import SurfaceGeometryError
 from cfsgen.solvers.bem.surface.solve import (
     EPS0,
+    KeptFactor,
     SurfaceResult,
     SurfaceSettings,
     SurfaceSolver,
@@ -50,5 +51,5 @@ from cfsgen.solvers.bem.surface.solve import (
     solve_patches,
 )
 
-__all__ = ["EPS0", "SurfaceGeometryError", "SurfaceResult", "SurfaceSettings", "SurfaceSolver", "SurfaceSystem",
+__all__ = ["EPS0", "KeptFactor", "SurfaceGeometryError", "SurfaceResult", "SurfaceSettings", "SurfaceSolver", "SurfaceSystem",
            "solve_patches"]

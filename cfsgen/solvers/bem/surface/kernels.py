@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["assemble_rows", "panel_point"]
+__all__ = ["assemble_rows", "near_trees", "panel_point", "panel_points_rows", "point_terms", "tree_size"]
 
 _MAX_STACK = 256
 # Rule choices compare a distance with a multiple of a size.  On regular panel grids the two are often
@@ -53,28 +53,30 @@ def panel_point(P, box, kind, u, v, out):
     Lt2 = 2.0 * t * (t - 0.5)
     Ds0, Ds1, Ds2 = 4.0 * s - 3.0, 4.0 - 8.0 * s, 4.0 * s - 1.0
     Dt0, Dt1, Dt2 = 4.0 * t - 3.0, 4.0 - 8.0 * t, 4.0 * t - 1.0
-    Ls = (Ls0, Ls1, Ls2)
-    Lt = (Lt0, Lt1, Lt2)
-    Ds = (Ds0, Ds1, Ds2)
-    Dt = (Dt0, Dt1, Dt2)
+    # x = sum_j Lt_j row_j, x_s = sum_j Lt_j drow_j, x_t = sum_j Dt_j row_j, with row_j = sum_i Ls_i P[3j+i]
+    # (written out: an indexed tuple in a loop is a branch per access, 2x slower)
     x0 = x1 = x2 = 0.0
     a0 = a1 = a2 = 0.0
     b0 = b1 = b2 = 0.0
     for j in range(3):
-        for i in range(3):
-            k = 3 * j + i
-            f = Ls[i] * Lt[j]
-            fs = Ds[i] * Lt[j]
-            ft = Ls[i] * Dt[j]
-            x0 += f * P[k, 0]
-            x1 += f * P[k, 1]
-            x2 += f * P[k, 2]
-            a0 += fs * P[k, 0]
-            a1 += fs * P[k, 1]
-            a2 += fs * P[k, 2]
-            b0 += ft * P[k, 0]
-            b1 += ft * P[k, 1]
-            b2 += ft * P[k, 2]
+        k = 3 * j
+        r0 = Ls0 * P[k, 0] + Ls1 * P[k + 1, 0] + Ls2 * P[k + 2, 0]
+        r1 = Ls0 * P[k, 1] + Ls1 * P[k + 1, 1] + Ls2 * P[k + 2, 1]
+        r2 = Ls0 * P[k, 2] + Ls1 * P[k + 1, 2] + Ls2 * P[k + 2, 2]
+        d0 = Ds0 * P[k, 0] + Ds1 * P[k + 1, 0] + Ds2 * P[k + 2, 0]
+        d1 = Ds0 * P[k, 1] + Ds1 * P[k + 1, 1] + Ds2 * P[k + 2, 1]
+        d2 = Ds0 * P[k, 2] + Ds1 * P[k + 1, 2] + Ds2 * P[k + 2, 2]
+        lt = Lt0 if j == 0 else (Lt1 if j == 1 else Lt2)
+        dt = Dt0 if j == 0 else (Dt1 if j == 1 else Dt2)
+        x0 += lt * r0
+        x1 += lt * r1
+        x2 += lt * r2
+        a0 += lt * d0
+        a1 += lt * d1
+        a2 += lt * d2
+        b0 += dt * r0
+        b1 += dt * r1
+        b2 += dt * r2
     sc = (box[1] - box[0]) * (box[3] - box[2])
     out[0] = x0
     out[1] = x1
@@ -102,10 +104,10 @@ def _accumulate(P, box, kind, xi, ni, u0, u1, v0, v1, gp, gw, buf):
 
 
 @numba.njit(cache=True, nogil=True)
-def _near(P, box, kind, xi, ni, gp, gw, ratio, max_depth, buf, r0=0.0, r1=1.0, r2=0.0, r3=1.0):
+def _near(P, box, kind, xi, ni, gp, gw, ratio, max_depth, buf, r0=0.0, r1=1.0, r2=0.0, r3=1.0, depth0=0.0):
     # recursive subdivision of the square [r0, r1] x [r2, r3] (explicit stack) until each piece is far enough
     stack = np.empty((_MAX_STACK, 5))
-    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = r0, r1, r2, r3, 0.0
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = r0, r1, r2, r3, depth0
     top = 1
     s_acc = 0.0
     d_acc = 0.0
@@ -208,76 +210,261 @@ def _self(P, box, kind, ni, gp, gw, dp, dw, near_ratio, max_depth, buf):
     return s_acc, d_acc
 
 
+def tree_size(levels: int) -> int:
+    """Pieces per panel in a near tree of ``levels`` levels below the panel (every piece split in four)."""
+    return (4 ** (levels + 1) - 1) // 3
+
+
 @numba.njit(cache=True, nogil=True)
-def assemble_rows(xc, nc, nodes, box, kind, centre, diam, far_x, far_w, far2_x, far2_w, gp, gw, dp, dw,
-                  far_ratio, far2_ratio, near_ratio, max_depth, first, stop, S, D):
-    """Rows ``first:stop`` of S and D (module notes).
+def near_trees(nodes, box, kind, gp, gw, levels, first, stop, tbox, tc, tsize, tchild, tx, tw):
+    """Panels ``first:stop``' near trees: the pieces of :func:`_near`'s subdivision down to ``levels``.
+
+    :func:`_near` splits a piece by the piece's own shape (in four, or in two across an elongated
+    piece's longer side) and accepts it by its distance from the point; only the acceptance depends
+    on the point.  So the pieces and their Gauss points can be computed once per panel and frame
+    and shared by every collocation point near it, instead of once per (point, panel) pair.
+
+    Outputs, per panel and piece k (breadth first, piece 0 the panel, unused pieces left as they are):
+    tbox (n, T, 4) the piece's square u0, u1, v0, v1; tc (n, T, 3) its centre, m; tsize (n, T) its
+    size, m (:func:`_near`'s); tchild (n, T, 4) its pieces' indices or -1 (a leaf of the tree);
+    tx (n, T, q^2, 3) and tw (n, T, q^2) its Gauss points (m) and weights (m^2) of the near rule.
+    """
+    T = tchild.shape[1]
+    buf = np.empty(6)
+    c = np.empty(3)
+    pa = np.empty(3)
+    pb = np.empty(3)
+    for j in range(first, stop):
+        P = nodes[j]
+        tbox[j, 0, 0], tbox[j, 0, 1], tbox[j, 0, 2], tbox[j, 0, 3] = 0.0, 1.0, 0.0, 1.0
+        n_used = 1
+        level_start, level_stop = 0, 1
+        for level in range(levels + 1):
+            for k in range(level_start, level_stop):
+                u0, u1, v0, v1 = tbox[j, k, 0], tbox[j, k, 1], tbox[j, k, 2], tbox[j, k, 3]
+                uc, vc = 0.5 * (u0 + u1), 0.5 * (v0 + v1)
+                panel_point(P, box[j], kind[j], uc, vc, buf)
+                c[0], c[1], c[2] = buf[0], buf[1], buf[2]
+                panel_point(P, box[j], kind[j], u0, vc, buf)
+                pa[0], pa[1], pa[2] = buf[0], buf[1], buf[2]
+                panel_point(P, box[j], kind[j], u1, vc, buf)
+                hu = np.sqrt((buf[0] - c[0]) ** 2 + (buf[1] - c[1]) ** 2 + (buf[2] - c[2]) ** 2) + np.sqrt(
+                    (pa[0] - c[0]) ** 2 + (pa[1] - c[1]) ** 2 + (pa[2] - c[2]) ** 2)
+                panel_point(P, box[j], kind[j], uc, v0, buf)
+                pb[0], pb[1], pb[2] = buf[0], buf[1], buf[2]
+                panel_point(P, box[j], kind[j], uc, v1, buf)
+                hv = np.sqrt((buf[0] - c[0]) ** 2 + (buf[1] - c[1]) ** 2 + (buf[2] - c[2]) ** 2) + np.sqrt(
+                    (pb[0] - c[0]) ** 2 + (pb[1] - c[1]) ** 2 + (pb[2] - c[2]) ** 2)
+                tc[j, k, 0], tc[j, k, 1], tc[j, k, 2] = c[0], c[1], c[2]
+                tsize[j, k] = max(hu, hv)
+                du, dv = u1 - u0, v1 - v0
+                for g in range(gw.size):
+                    panel_point(P, box[j], kind[j], u0 + du * gp[g, 0], v0 + dv * gp[g, 1], buf)
+                    tx[j, k, g, 0], tx[j, k, g, 1], tx[j, k, g, 2] = buf[0], buf[1], buf[2]
+                    tw[j, k, g] = np.sqrt(buf[3] ** 2 + buf[4] ** 2 + buf[5] ** 2) * gw[g] * du * dv
+                for a in range(4):
+                    tchild[j, k, a] = -1
+                if level == levels or n_used + 4 > T:
+                    continue
+                # the children, split as _near splits
+                if hu > 2.0 * hv * _TIE:
+                    pieces = ((u0, uc, v0, v1), (uc, u1, v0, v1))
+                    for a in range(2):
+                        tbox[j, n_used, 0], tbox[j, n_used, 1], tbox[j, n_used, 2], tbox[j, n_used, 3] = pieces[a]
+                        tchild[j, k, a] = n_used
+                        n_used += 1
+                elif hv > 2.0 * hu * _TIE:
+                    pieces = ((u0, u1, v0, vc), (u0, u1, vc, v1))
+                    for a in range(2):
+                        tbox[j, n_used, 0], tbox[j, n_used, 1], tbox[j, n_used, 2], tbox[j, n_used, 3] = pieces[a]
+                        tchild[j, k, a] = n_used
+                        n_used += 1
+                else:
+                    for a in range(2):
+                        for b in range(2):
+                            tbox[j, n_used, 0] = u0 if a == 0 else uc
+                            tbox[j, n_used, 1] = uc if a == 0 else u1
+                            tbox[j, n_used, 2] = v0 if b == 0 else vc
+                            tbox[j, n_used, 3] = vc if b == 0 else v1
+                            tchild[j, k, 2 * a + b] = n_used
+                            n_used += 1
+            level_start, level_stop = level_stop, n_used
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def point_terms(x0, x1, x2, n0, n1, n2, px, py, pz, pw, s_out, d_out):
+    """``s_out[k] = pw[k] / r_k`` and ``d_out[k] = pw[k] (x - p_k).n / r_k^3`` for every point p_k.
+
+    The far field of one collocation point x (normal n) over flat point arrays: no reduction and no
+    branch, so the loop compiles to vector instructions (numpy's error model: a point on x, the
+    collocation point's own panel, gives inf instead of raising; the caller overwrites that entry).
+    """
+    for k in range(pw.size):
+        r0 = x0 - px[k]
+        r1 = x1 - py[k]
+        r2 = x2 - pz[k]
+        inv = 1.0 / np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        t = pw[k] * inv
+        s_out[k] = t
+        d_out[k] = t * (r0 * n0 + r1 * n1 + r2 * n2) * (inv * inv)
+
+
+@numba.njit(cache=True, nogil=True)
+def _tree_near(j, xi, ni, nodes, box, kind, tbox, tc, tsize, tchild, tx, tw, gp, gw, ratio, max_depth, buf, Pl,
+               stack, depth, zero):
+    # _near over panel j with its precomputed pieces; below the tree, _near itself (relative coordinates)
+    stack[0] = 0
+    depth[0] = 0
+    top = 1
+    s_acc = 0.0
+    d_acc = 0.0
+    have_rel = False
+    while top > 0:
+        top -= 1
+        k = stack[top]
+        dk = depth[top]
+        dist = np.sqrt((xi[0] - tc[j, k, 0]) ** 2 + (xi[1] - tc[j, k, 1]) ** 2 + (xi[2] - tc[j, k, 2]) ** 2)
+        if dist > ratio * tsize[j, k] * _TIE or dk >= max_depth:
+            for g in range(gw.size):
+                r0 = xi[0] - tx[j, k, g, 0]
+                r1 = xi[1] - tx[j, k, g, 1]
+                r2 = xi[2] - tx[j, k, g, 2]
+                r2s = r0 * r0 + r1 * r1 + r2 * r2
+                r = np.sqrt(r2s)
+                s_acc += tw[j, k, g] / r
+                d_acc += tw[j, k, g] * (r0 * ni[0] + r1 * ni[1] + r2 * ni[2]) / (r2s * r)
+            continue
+        if tchild[j, k, 0] >= 0 and top + 4 <= stack.size:
+            for a in range(4):
+                if tchild[j, k, a] >= 0:
+                    stack[top] = tchild[j, k, a]
+                    depth[top] = dk + 1
+                    top += 1
+            continue
+        if not have_rel:
+            for a in range(9):
+                for b in range(3):
+                    Pl[a, b] = nodes[j, a, b] - xi[b]
+            have_rel = True
+        a_, b_ = _near(Pl, box[j], kind[j], zero, ni, gp, gw, ratio, max_depth, buf,
+                       tbox[j, k, 0], tbox[j, k, 1], tbox[j, k, 2], tbox[j, k, 3], float(dk))
+        s_acc += a_
+        d_acc += b_
+    return s_acc, d_acc
+
+
+@numba.njit(cache=True, nogil=True)
+def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w, tbox, tc, tsize, tchild, tx, tw,
+                  gp, gw, dp, dw, far_ratio, far2_ratio, near_ratio, max_depth, mix, kappa, diag, d_row, first, stop,
+                  A, D):
+    """Rows ``first:stop`` of S and D (module notes), or of the system made of them.
 
     Parameters
     ----------
     xc, nc : (n, 3) collocation points (m) and unit normals.
     nodes : (n, 9, 3) patch nodes per panel, m; box (n, 4); kind (n, 2) int64.
     centre, diam : (n, 3), (n,) each panel's centre and diameter, m (far test).
-    far_x, far_w : (n, q_far^2, 3), (n, q_far^2) far rule points (m) and weights (m^2).
-    far2_x, far2_w : the same for the coarser rule of the farthest panels (``q_far2``).
+    farthest : (4, q * n) the rule every entry starts from (the coarser far rule when it is on, else the
+        far rule): x, y, z (m) and weights (m^2), point g of panel j at g * n + j.
+    far_x, far_w : (n, q_far^2, 3), (n, q_far^2) the far rule, for the entries the coarser rule does not
+        reach (unused when it is off).
+    tbox, tc, tsize, tchild, tx, tw : the near trees of :func:`near_trees`.
     gp, gw : near rule on [0, 1]^2 (points (q^2, 2), weights).
     dp, dw : self (Duffy) rule on [0, 1]^2 for the point (1/2, 1/2).
     far_ratio, far2_ratio, near_ratio : distance / diameter beyond which the far rule, the coarser far
-        rule / a near piece's Gauss rule is used.
+        rule / a near piece's Gauss rule is used (far2_ratio inf: no coarser rule).
     max_depth : limit of the near subdivision.
-    S, D : (n_rows_total, n) outputs, rows first:stop written.
+    mix, kappa, diag : (n,) bool, float, float: row i of ``A`` is ``-kappa_i D[i] + diag_i e_i`` where
+        ``mix[i]`` (a dielectric panel's interface condition), else ``S[i]``.
+    d_row : (n,) row of ``D`` that keeps row i of the normal field, or -1 (not kept).
+    A, D : (n_rows_total, n) and (rows kept, n) outputs; rows first:stop of A, and their kept rows of D.
+
+    With ``mix`` all False and ``d_row = arange(n)`` the outputs are S and D themselves.
     """
     n = box.shape[0]
+    m = farthest.shape[1]
+    q = m // n
+    coarse = far2_ratio < np.inf
     buf = np.empty(6)
     xi = np.empty(3)
     ni = np.empty(3)
-    # Self and near panels are evaluated with their nodes relative to x_i (and x_i = 0): x_i - y is then
-    # not a difference of two large coordinates, whose rounding 1/r^2 would amplify (measured: a body
-    # moved 5 m away changed D's flat self terms by 5e-12 instead of 0, and K by 2e-6).
+    s_pt = np.empty(m)
+    d_pt = np.empty(m)
+    S = np.empty((1, n))  # the row being built (row 0 here), then written out as the row asks
+    Dr = np.empty((1, n))
+    # Self and near panels below the trees are evaluated with their nodes relative to x_i (and x_i = 0):
+    # x_i - y is then not a difference of two large coordinates, whose rounding 1/r^2 would amplify
+    # (measured: a body moved 5 m away changed D's flat self terms by 5e-12 instead of 0, and K by 2e-6).
     Pl = np.empty((9, 3))
+    stack = np.empty(64, np.int64)
+    depth = np.empty(64, np.int64)
     zero = np.zeros(3)
     for i in range(first, stop):
         xi[0], xi[1], xi[2] = xc[i, 0], xc[i, 1], xc[i, 2]
         ni[0], ni[1], ni[2] = nc[i, 0], nc[i, 1], nc[i, 2]
+        point_terms(xi[0], xi[1], xi[2], ni[0], ni[1], ni[2], farthest[0], farthest[1], farthest[2], farthest[3],
+                    s_pt, d_pt)
+        for j in range(n):
+            S[0, j] = s_pt[j]
+            Dr[0, j] = d_pt[j]
+        for g in range(1, q):
+            for j in range(n):
+                S[0, j] += s_pt[g * n + j]
+                Dr[0, j] += d_pt[g * n + j]
         for j in range(n):
             if j == i:
                 for a in range(9):
                     for b in range(3):
                         Pl[a, b] = nodes[j, a, b] - xi[b]
                 s_acc, d_acc = _self(Pl, box[j], kind[j], ni, gp, gw, dp, dw, near_ratio, max_depth, buf)
-                S[i, j] = s_acc * INV_FOUR_PI
-                D[i, j] = d_acc * INV_FOUR_PI
+                S[0, j] = s_acc * INV_FOUR_PI
+                Dr[0, j] = d_acc * INV_FOUR_PI
                 continue
             dx = xi[0] - centre[j, 0]
             dy = xi[1] - centre[j, 1]
             dz = xi[2] - centre[j, 2]
             dist = np.sqrt(dx * dx + dy * dy + dz * dz)
             if dist > far2_ratio * diam[j] * _TIE:
-                s_acc = 0.0
-                d_acc = 0.0
-                for g in range(far2_w.shape[1]):
-                    r0 = xi[0] - far2_x[j, g, 0]
-                    r1 = xi[1] - far2_x[j, g, 1]
-                    r2 = xi[2] - far2_x[j, g, 2]
-                    r2s = r0 * r0 + r1 * r1 + r2 * r2
-                    r = np.sqrt(r2s)
-                    s_acc += far2_w[j, g] / r
-                    d_acc += far2_w[j, g] * (r0 * ni[0] + r1 * ni[1] + r2 * ni[2]) / (r2s * r)
+                s_acc, d_acc = S[0, j], Dr[0, j]
             elif dist > far_ratio * diam[j] * _TIE:
-                s_acc = 0.0
-                d_acc = 0.0
-                for g in range(far_w.shape[1]):
-                    r0 = xi[0] - far_x[j, g, 0]
-                    r1 = xi[1] - far_x[j, g, 1]
-                    r2 = xi[2] - far_x[j, g, 2]
-                    r2s = r0 * r0 + r1 * r1 + r2 * r2
-                    r = np.sqrt(r2s)
-                    s_acc += far_w[j, g] / r
-                    d_acc += far_w[j, g] * (r0 * ni[0] + r1 * ni[1] + r2 * ni[2]) / (r2s * r)
+                if coarse:
+                    s_acc = 0.0
+                    d_acc = 0.0
+                    for g in range(far_w.shape[1]):
+                        r0 = xi[0] - far_x[j, g, 0]
+                        r1 = xi[1] - far_x[j, g, 1]
+                        r2 = xi[2] - far_x[j, g, 2]
+                        r2s = r0 * r0 + r1 * r1 + r2 * r2
+                        r = np.sqrt(r2s)
+                        s_acc += far_w[j, g] / r
+                        d_acc += far_w[j, g] * (r0 * ni[0] + r1 * ni[1] + r2 * ni[2]) / (r2s * r)
+                else:
+                    s_acc, d_acc = S[0, j], Dr[0, j]
             else:
-                for a in range(9):
-                    for b in range(3):
-                        Pl[a, b] = nodes[j, a, b] - xi[b]
-                s_acc, d_acc = _near(Pl, box[j], kind[j], zero, ni, gp, gw, near_ratio, max_depth, buf)
-            S[i, j] = s_acc * INV_FOUR_PI
-            D[i, j] = d_acc * INV_FOUR_PI
+                s_acc, d_acc = _tree_near(j, xi, ni, nodes, box, kind, tbox, tc, tsize, tchild, tx, tw, gp, gw,
+                                          near_ratio, max_depth, buf, Pl, stack, depth, zero)
+            S[0, j] = s_acc * INV_FOUR_PI
+            Dr[0, j] = d_acc * INV_FOUR_PI
+        if mix[i]:
+            for j in range(n):
+                A[i, j] = -kappa[i] * Dr[0, j]
+            A[i, i] += diag[i]
+        else:
+            for j in range(n):
+                A[i, j] = S[0, j]
+        if d_row[i] >= 0:
+            for j in range(n):
+                D[d_row[i], j] = Dr[0, j]
+
+
+@numba.njit(cache=True, nogil=True)
+def panel_points_rows(nodes, box, kind, uv, first, stop, x, J):
+    """Panels ``first:stop`` at unit-square points ``uv`` (m, 2): points x (n, m, 3), m, and
+    ``(s1-s0)(t1-t0) x_s x x_t`` J (n, m, 3), m^2 (:func:`panel_point`; the numba twin of
+    :func:`.quadrature.panel_points`, which returns J's length and direction)."""
+    buf = np.empty(6)
+    for j in range(first, stop):
+        for k in range(uv.shape[0]):
+            panel_point(nodes[j], box[j], kind[j], uv[k, 0], uv[k, 1], buf)
+            x[j, k, 0], x[j, k, 1], x[j, k, 2] = buf[0], buf[1], buf[2]
+            J[j, k, 0], J[j, k, 1], J[j, k, 2] = buf[3], buf[4], buf[5]

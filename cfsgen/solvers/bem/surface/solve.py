@@ -32,12 +32,12 @@ from scipy.spatial import cKDTree
 
 from cfsgen.solvers.core import cellwise
 from cfsgen.solvers.bem.surface.geometry import SurfaceGeometryError
-from cfsgen.solvers.bem.surface.kernels import assemble_rows
+from cfsgen.solvers.bem.surface.kernels import assemble_rows, near_trees, panel_points_rows, tree_size
 from cfsgen.solvers.bem.surface.panels import Panels, build_panels
 from cfsgen.solvers.bem.surface.patches import Patches, mechanics_patches
-from cfsgen.solvers.bem.surface.quadrature import duffy_rule, gauss_square, panel_points, weight_at, param_map
+from cfsgen.solvers.bem.surface.quadrature import duffy_rule, gauss_square, weight_at, param_map
 
-__all__ = ["EPS0", "SurfaceSettings", "SurfaceResult", "SurfaceSystem", "SurfaceSolver", "solve_patches"]
+__all__ = ["EPS0", "KeptFactor", "SurfaceSettings", "SurfaceResult", "SurfaceSystem", "SurfaceSolver", "solve_patches"]
 
 EPS0 = 8.8541878128e-12  # F/m
 
@@ -59,7 +59,13 @@ class SurfaceSettings:
     q_far, far_ratio : far rule q x q Gauss where distance > far_ratio * panel diameter.
     q_far2, far2_ratio : the coarser far rule beyond far2_ratio diameters (None: off).
     q_near, near_ratio, max_depth : recursive near rule (pieces at > near_ratio of their size).
+    tree_levels : levels of that subdivision computed once per panel and frame (the rest per point);
+        the rule is the same at any value, only its cost changes.
     n_radial, n_angular : Duffy self rule per triangle.
+    solve_rtol, max_corrections : a frame's solve after the first of an episode corrects the previous
+        frame's charges with a kept LU factorisation (:class:`KeptFactor`) until every excitation's
+        residual is below ``solve_rtol`` of its right-hand side; a fresh factorisation when that takes
+        more than ``max_corrections`` steps or a step contracts the residual by less than half.
     """
 
     h_max: float = 1.5  # measured on the arm at rest (BENCHMARKS.md, "Surface boundary elements"): 3.0
@@ -74,8 +80,11 @@ class SurfaceSettings:
     q_near: int = 4
     near_ratio: float = 1.5
     max_depth: int = 10
-    n_radial: int = 12  # 12 x 24 Duffy: self terms within 1e-7 of a 64 x 64 rule on 8:1 panels (8 x 10: 2e-4);
-    n_angular: int = 24  # n such terms per matrix, so their cost is negligible
+    tree_levels: int = 2  # near pieces shared by every point per frame: speed only (the same rule)
+    solve_rtol: float = 1e-10  # the kept factorisation's corrections stop at this residual (charges ~1e-9)
+    max_corrections: int = 12
+    n_radial: int = 8  # on the square piece round the point (elongated panels' ends have the near rule): on the
+    n_angular: int = 16  # arm 8 x 16 moves C by 1e-8 and c by 1e-7 of the largest from 12 x 24, at half the cost
 
     def refined(self, k: int) -> "SurfaceSettings":
         """These settings with every panel size halved ``k`` times (a refinement sequence)."""
@@ -100,7 +109,7 @@ class SurfaceResult:
     asymmetry : largest ``|K_ij - K_ji| / |K_ij|`` over the readouts (collocation is not Galerkin:
         a measure of the discretisation error).
     panels : number of panels (unknowns).
-    iterations : iterations of the linear solve (0: direct LU).
+    iterations : corrections with a kept factorisation (0: a fresh LU).
     timings : s, "geometry", "assembly", "solve", "total".
     points : (n, 3) panel centres (collocation points) on the deformed surface, m.
     charge : (n, n_e) free + polarisation charge of each panel per excitation, C (total charge
@@ -117,6 +126,49 @@ class SurfaceResult:
     points: np.ndarray | None = None
     charge: np.ndarray | None = None
     electrode: np.ndarray | None = None
+
+
+@dataclass
+class KeptFactor:
+    """The LU factorisation of one frame's system, kept to correct the next frames' solves.
+
+    A frame's system differs from a recent one's by the deformation between them, so the
+    kept factorisation of the recent one inverts it approximately: the corrections
+    ``x += LU^-1 (b - A x)``, started from the previous frame's charges, contract the
+    residual by about 10x a step even 40 frames from the factorised one (BENCHMARKS.md,
+    "Surface boundary elements"), each step two BLAS-3 products instead of a factorisation.
+    One per episode (:class:`SurfaceSolver`), so that its frames' numbers depend on that
+    episode alone.
+    """
+
+    lu: tuple | None = None
+    x: np.ndarray | None = None
+    x_before: np.ndarray | None = None
+    factorisations: int = 0
+
+    def start(self) -> np.ndarray:
+        """The first guess: the last two frames' charges extrapolated linearly (frames are even load steps)."""
+        return self.x.copy() if self.x_before is None else 2.0 * self.x - self.x_before
+
+    def keep(self, x: np.ndarray) -> None:
+        self.x_before, self.x = self.x, x
+
+
+def _corrected(A: np.ndarray, rhs: np.ndarray, kept: KeptFactor, rtol: float, max_steps: int):
+    """Solution of ``A x = rhs`` by corrections with ``kept``'s factorisation, and the steps; None if too slow."""
+    x = kept.start()
+    norm_b = np.linalg.norm(rhs, axis=0)
+    last = np.inf
+    for step in range(max_steps + 1):
+        r = rhs - A @ x
+        res = float(np.max(np.linalg.norm(r, axis=0) / norm_b))
+        if res <= rtol:
+            return x, step
+        if not np.isfinite(res) or res > 0.5 * last or step == max_steps:
+            return None, step
+        last = res
+        x += sla.lu_solve(kept.lu, r, check_finite=False)
+    return None, max_steps
 
 
 class SurfaceSystem:
@@ -156,10 +208,9 @@ class SurfaceSystem:
         nodes = np.ascontiguousarray(patch_nodes[p.patch])
         # 3 x 3 check points (Gauss points of the far rule when q_far = 3) and the centre
         fp, fw = self.far_rule
-        xf, nf, jf = panel_points(nodes, p.box, p.kind, fp)
-        xm, nm, jm = panel_points(nodes, p.box, p.kind, np.array([[0.5, 0.5]]))
+        f2p, f2w = self.far2_rule
         corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
-        xk, nk, jk = panel_points(nodes, p.box, p.kind, corners)
+        (xf, nf, jf), (xm, nm, jm), (xk, nk, jk), (x2, _, j2) = self._points(nodes, (fp, np.array([[0.5, 0.5]]), corners, f2p))
         centre = xm[:, 0]
         normal = nm[:, 0]
         # degenerate: the area element collapses, or the normal turns over within the panel
@@ -175,14 +226,44 @@ class SurfaceSystem:
                     f"{centre[k].round(5).tolist()} m (area ratio {jmin[k] / self._ref_geometry['jmin'][k]:.3g}, "
                     f"normal cosine {turn[k]:.3g})")
         diam = np.max(np.linalg.norm(xk - centre[:, None, :], axis=-1), axis=1) * 2.0
-        f2p, f2w = self.far2_rule
-        x2, _, j2 = panel_points(nodes, p.box, p.kind, f2p)
         g = {"far2_x": np.ascontiguousarray(x2), "far2_w": np.ascontiguousarray(j2 * f2w[None]),
              "nodes": nodes, "centre": centre, "normal": normal, "diam": diam, "area_w": area_w,
              "far_x": np.ascontiguousarray(xf), "far_w": np.ascontiguousarray(jf * fw[None]), "jmin": jmin}
+        # every entry starts from the farthest rule, its points flat (point g of panel j at g n + j)
+        x, w = (g["far2_x"], g["far2_w"]) if self.settings.far2_ratio is not None else (g["far_x"], g["far_w"])
+        g["farthest"] = np.ascontiguousarray(np.concatenate([x.transpose(2, 1, 0), w.T[None]]).reshape(4, -1))
+        g.update(self._trees(nodes))
         if self._ref_geometry is not None:
             self._check_contact(g)
         return g
+
+    def _points(self, nodes: np.ndarray, rules: tuple) -> list:
+        """(x, unit normal, jw) of every panel at each rule's points (:func:`.quadrature.panel_points`, by numba)."""
+        p = self.panels
+        uv = np.ascontiguousarray(np.concatenate(rules))
+        x = np.empty((len(p), len(uv), 3))
+        J = np.empty_like(x)
+        cellwise.fill(panel_points_rows, (nodes, p.box, p.kind, uv), len(p), (x, J))
+        a = np.linalg.norm(J, axis=-1)
+        nrm = J / a[..., None]
+        out, k = [], 0
+        for r in rules:
+            out.append((x[:, k:k + len(r)], nrm[:, k:k + len(r)], a[:, k:k + len(r)]))
+            k += len(r)
+        return out
+
+    def _trees(self, nodes: np.ndarray) -> dict:
+        """The near trees of every panel (:func:`.kernels.near_trees`) on panel nodes ``nodes``."""
+        p = self.panels
+        n, levels = len(p), int(self.settings.tree_levels)
+        T = tree_size(levels)
+        gp, gw = self.near_rule
+        t = {"tbox": np.zeros((n, T, 4)), "tc": np.zeros((n, T, 3)), "tsize": np.zeros((n, T)),
+             "tchild": -np.ones((n, T, 4), dtype=np.int64), "tx": np.zeros((n, T, gw.size, 3)),
+             "tw": np.zeros((n, T, gw.size))}
+        cellwise.fill(near_trees, (nodes, p.box, p.kind, gp, gw, levels), n,
+                      (t["tbox"], t["tc"], t["tsize"], t["tchild"], t["tx"], t["tw"]))
+        return t
 
     def _check_contact(self, g: dict) -> None:
         """Raise if two panels come within a quarter of the smaller's size and 10x closer than at rest.
@@ -208,36 +289,67 @@ class SurfaceSystem:
                 f"{g['centre'][i[k]].round(5).tolist()} m ({d_def[k]:.3g} m apart, {d_ref[k]:.3g} m at rest)")
 
     # ------------------------------------------------------------------ assembly and solve
+    def assembly_args(self, g: dict, system: bool = False) -> tuple:
+        """The inputs of :func:`.kernels.assemble_rows` for geometry ``g`` (before the row range).
+
+        ``system``: rows of the collocation system (each dielectric panel's row its interface
+        condition) and the electrode panels' rows of D; else S and D.
+        """
+        st = self.settings
+        gp, gw = self.near_rule
+        dp, dw = self.self_rule
+        n = len(self)
+        if system:
+            on = self.panels.electrode >= 0
+            mix, d_row = ~on, np.where(on, np.cumsum(on) - 1, -1)
+        else:
+            mix, d_row = np.zeros(n, bool), np.arange(n)
+        return (g["centre"], g["normal"], g["nodes"], self.panels.box, self.panels.kind, g["centre"], g["diam"],
+                g["farthest"], g["far_x"], g["far_w"], g["tbox"], g["tc"], g["tsize"], g["tchild"], g["tx"], g["tw"],
+                gp, gw, dp, dw, float(st.far_ratio), float(st.far2_ratio) if st.far2_ratio is not None else np.inf,
+                float(st.near_ratio), int(st.max_depth), mix, self.kappa, self.b_self, d_row.astype(np.int64))
+
     def assemble(self, g: dict) -> tuple[np.ndarray, np.ndarray]:
         """S and D (numba, row ranges on threads) for geometry ``g``."""
-        st = self.settings
         n = len(self)
         S = np.empty((n, n))
         D = np.empty((n, n))
-        gp, gw = self.near_rule
-        dp, dw = self.self_rule
-        args = (g["centre"], g["normal"], g["nodes"], self.panels.box, self.panels.kind, g["centre"], g["diam"],
-                g["far_x"], g["far_w"], g["far2_x"], g["far2_w"], gp, gw, dp, dw, float(st.far_ratio),
-                float(st.far2_ratio) if st.far2_ratio is not None else np.inf, float(st.near_ratio), int(st.max_depth))
-        cellwise.fill(assemble_rows, args, n, (S, D))
+        cellwise.fill(assemble_rows, self.assembly_args(g), n, (S, D))
         return S, D
 
-    def solve(self, patch_nodes: np.ndarray | None = None, pairs=None) -> SurfaceResult:
-        """Maxwell matrix of the surface with deformed ``patch_nodes`` (None: the reference)."""
+    def assemble_system(self, g: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The collocation system A (module notes of :mod:`.solve`) and the electrode panels' rows of D."""
+        n = len(self)
+        A = np.empty((n, n))
+        D_on = np.empty((int(np.count_nonzero(self.panels.electrode >= 0)), n))
+        cellwise.fill(assemble_rows, self.assembly_args(g, system=True), n, (A, D_on))
+        return A, D_on
+
+    def solve(self, patch_nodes: np.ndarray | None = None, pairs=None, kept: KeptFactor | None = None) -> SurfaceResult:
+        """Maxwell matrix of the surface with deformed ``patch_nodes`` (None: the reference).
+
+        ``kept``: a factorisation to correct from (and to update); None: a fresh LU, kept nowhere.
+        """
         t0 = time.perf_counter()
         g = self._ref_geometry if patch_nodes is None else self.geometry(patch_nodes)
         t1 = time.perf_counter()
-        S, D = self.assemble(g)
+        A, D_on = self.assemble_system(g)
         t2 = time.perf_counter()
         p = self.panels
         on = p.electrode >= 0
-        A = S  # the system in S's memory (two n x n matrices at most: 0.9 GB each at 10k panels)
-        off = np.flatnonzero(~on)
-        A[off] = -self.kappa[off, None] * D[off]
-        A[off, off] += self.b_self[off]
-        del S
-        c = sla.solve(A, self.rhs, overwrite_a=True, check_finite=False)  # LU, all excitations (BLAS-3)
-        E = D[on] @ c  # normal field at the electrode panels' points
+        c, steps = None, 0
+        if kept is not None and kept.lu is not None:
+            c, steps = _corrected(A, self.rhs, kept, self.settings.solve_rtol, self.settings.max_corrections)
+        if c is None:  # LU, all excitations (BLAS-3)
+            lu = sla.lu_factor(A, overwrite_a=True, check_finite=False)
+            c = sla.lu_solve(lu, self.rhs, check_finite=False)
+            steps = 0
+            if kept is not None:
+                kept.lu = lu
+                kept.factorisations += 1
+        if kept is not None:
+            kept.keep(c)
+        E = D_on @ c  # normal field at the electrode panels' points
         jj = np.flatnonzero(on)
         eb, ef = p.eps_behind[jj], p.eps_front[jj]
         aw = g["area_w"][jj]
@@ -250,7 +362,7 @@ class SurfaceSystem:
             asym = max(abs(K[j - 1, i - 1] - K[i - 1, j - 1]) / abs(K[j - 1, i - 1]) for _, i, j in pairs)
         else:
             C, asym = np.zeros(0), 0.0
-        return SurfaceResult(K=K, C=C, asymmetry=float(asym), panels=len(p), iterations=0,
+        return SurfaceResult(K=K, C=C, asymmetry=float(asym), panels=len(p), iterations=steps,
                              timings={"geometry": t1 - t0, "assembly": t2 - t1, "solve": t3 - t2, "total": t3 - t0},
                              points=g["centre"], charge=EPS0 * g["area_w"][:, None] * c, electrode=p.electrode.copy())
 
@@ -279,6 +391,7 @@ class SurfaceSolver:
         self.system = SurfaceSystem(self.patches, self.settings, width, n_electrodes=len(scene.electrodes))
         self.pairs = tuple(scene.readout_pairs())
         self._X = self.patches.nodes
+        self.kept = KeptFactor()  # the frames' factorisation (the rest solve keeps none)
 
     @property
     def n_panels(self) -> int:
@@ -294,8 +407,13 @@ class SurfaceSolver:
     def solve(self, u: np.ndarray | None = None) -> SurfaceResult:
         """Maxwell matrix and readouts of the body displaced by ``u`` (None or zeros: rest).
 
+        Successive deformed frames share one :class:`KeptFactor` (a solver per episode: the
+        episode's frames in order give the same numbers wherever they run).  The rest solve
+        uses a fresh factorisation and keeps none, so a cached rest changes nothing.
+
         Raises :class:`SurfaceGeometryError` (``reason`` "degenerate_panel" or "self_contact")
         where the deformed surface cannot carry the solve.
         """
-        nodes = None if u is None or not np.any(u) else self.deformed_nodes(u)
-        return self.system.solve(nodes, self.pairs)
+        if u is None or not np.any(u):
+            return self.system.solve(None, self.pairs)
+        return self.system.solve(self.deformed_nodes(u), self.pairs, self.kept)
