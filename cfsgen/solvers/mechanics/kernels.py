@@ -13,6 +13,8 @@ a separate serial pass (no write races, no locks).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numba import njit
 
@@ -186,7 +188,21 @@ def run_element_forces(cells, args, n_cells, want_tangent):
     ``cells(*args, first, stop, re, Ke, energy, min_J)`` (:func:`cfsgen.solvers.core.cellwise.fill`)."""
     Ke = np.zeros((n_cells, 81, 81)) if want_tangent else np.zeros((1, 81, 81))
     outputs = (np.zeros((n_cells, 81)), Ke, np.zeros(n_cells), np.empty(n_cells))
-    return cellwise.fill(cells, args, n_cells, outputs)
+    if not want_tangent:
+        return cellwise.fill(cells, args, n_cells, outputs)
+    # The tangent's per-cell matrix product is a BLAS call from inside the cell threads: a threaded
+    # BLAS would wake its own pool for every cell, on cores the cell threads already use (measured:
+    # the arm's mechanics 10x slower at two threads than at one).  The cells are the parallelism.
+    with _blas_controller().limit(limits=1, user_api="blas"):
+        return cellwise.fill(cells, args, n_cells, outputs)
+
+
+@functools.cache
+def _blas_controller():
+    """threadpoolctl's view of the loaded BLAS libraries (made once: inspecting them costs milliseconds)."""
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
 
 
 def element_forces_numpy(u, conn, dNdX, w, law_numpy, params, want_tangent=True):

@@ -49,3 +49,31 @@ def test_specialised_kernel_equals_generic(name, law):
 
 def test_unknown_law_has_no_specialisation():
     assert element_forces_for(lambda F, params, S, D: 0.0) is None
+
+
+def test_tangent_cells_run_with_single_threaded_blas(monkeypatch):
+    """The tangent's per-cell BLAS product runs inside the cell threads, so BLAS itself must be on one
+    thread there (a threaded BLAS woke its pool once per cell: the arm's mechanics ran 10x slower at two
+    threads than at one).  Checked where the cells run; the caller's counts are restored after."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from cfsgen.solvers.core import cellwise
+    from cfsgen.solvers.mechanics import kernels
+
+    seen = []
+    real_fill = cellwise.fill
+
+    def spy(kernel, args, n, outputs):
+        seen.append([lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"])
+        return real_fill(kernel, args, n, outputs)
+
+    monkeypatch.setattr(kernels.cellwise, "fill", spy)
+    law = _laws()[0][1]
+    fld = reference_field(_distorted_mesh())
+    u = _random_u(fld, np.random.default_rng(4))
+    kern = element_forces_for(law.kernel)
+    with threadpool_limits(limits=2, user_api="blas"):
+        kern(u, fld.conn, fld.dNdX, fld.w, law.params, True)
+        after = [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+    assert seen and seen[-1] and all(n == 1 for n in seen[-1])
+    assert after and all(n == 2 for n in after)
