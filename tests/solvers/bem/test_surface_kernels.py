@@ -63,30 +63,42 @@ def test_duffy_rule_integrates_one_over_r():
     assert np.isclose((w / r).sum(), exact, rtol=1e-12)
 
 
+# The kernel checked with rules fine enough to show its implementation (FINE), and with the defaults,
+# whose entry-wise error is what they trade for speed (bounds: twice the measured figures below).
+FINE = dict(q_near=4, n_radial=12, n_angular=24)
+DEFAULT_BOUNDS = {"slab": (7e-5, 2.5e-4, 6e-7), "slab-far2": (7e-5, 2.5e-4, 6e-7), "sphere": (7e-6, 1.3e-4, 7e-9)}
+
+
+@pytest.mark.parametrize("rules", ["fine", "default"])
 @pytest.mark.parametrize("body", ["slab", "sphere", "slab-far2"])
-def test_assembly_numba_against_numpy_twin(body):
+def test_assembly_numba_against_numpy_twin(body, rules):
     """S and D from the numba kernel (adaptive near rule, far Gauss, Duffy self) against brute force numpy.
 
-    Measured (2026-12-23), the twin converged (8 x 8 and 16 x 16 squares of 4 x 4 Gauss agree to 1e-12):
-    slab (80 panels) S within 3.5e-6 and D within 6.0e-6 of their largest entries (the same with the
-    coarser far rule beyond 6 diameters), from the kernel's near rule at near_ratio 1.5 (at 2.5: 2.8e-7,
-    5.5e-7; on the arm at rest near_ratio 1.5 and 3 give the same readouts to 5 digits, so the default
-    stays 1.5); self terms within 1e-10 (split into a square Duffy piece and end pieces; Duffy alone was
-    2e-4 off on 8:1 panels, 9 % on 40:1); sphere (96 curved panels) S 5e-8, D 2.9e-6.
+    Measured (2026-12-23), the twin converged (8 x 8 and 16 x 16 squares of 4 x 4 Gauss agree to 1e-12).
+    Fine rules (4 x 4 near pieces, 12 x 24 Duffy): slab (80 panels) S within 3.5e-6 and D within 6.0e-6
+    of their largest entries (the same with the coarser far rule beyond 6 diameters), from the near rule
+    at near_ratio 1.5; self terms within 1e-10 (split into a square Duffy piece and end pieces; Duffy
+    alone was 2e-4 off on 8:1 panels, 9 % on 40:1); sphere (96 curved panels) S 5e-8, D 2.9e-6.
     Tolerance 3e-5: a factor 5 above the largest measured; the self terms to 1e-8.
+    Default rules (3 x 3 near pieces, 2 x 2 far Gauss beyond 5 diameters, 6 x 12 Duffy): slab S 3.2e-5,
+    D 1.1e-4, self terms 2.8e-7; sphere S 3.0e-6, D 6.2e-5, self 3.2e-9 (on the arm these move the
+    readouts by 2e-5: BENCHMARKS.md, "Surface boundary elements").
     """
+    kw = FINE if rules == "fine" else {}
     if body.startswith("slab"):
-        far2 = 6.0 if body == "slab-far2" else None  # the optional coarser far rule
-        sysm = SurfaceSystem(_slab(), SurfaceSettings(h_max=1.0, h_edge=0.2, h_body=0.4, far2_ratio=far2))
+        far2 = 6.0 if body == "slab-far2" else (None if rules == "fine" else SurfaceSettings().far2_ratio)
+        sysm = SurfaceSystem(_slab(), SurfaceSettings(h_max=1.0, h_edge=0.2, h_body=0.4, far2_ratio=far2, **kw))
     else:
-        sysm = SurfaceSystem(sphere_patches(1.0, 1), SurfaceSettings(h_max=0.7, h_edge=1, h_body=1))
+        far2 = None if rules == "fine" else SurfaceSettings().far2_ratio
+        sysm = SurfaceSystem(sphere_patches(1.0, 1), SurfaceSettings(h_max=0.7, h_edge=1, h_body=1, far2_ratio=far2, **kw))
     g = sysm._ref_geometry
     S, D = sysm.assemble(g)
     S2, D2 = assemble_numpy(g["nodes"], sysm.panels.box, sysm.panels.kind, g["centre"], g["normal"], m=8, q=4, n_self=24)
     assert len(sysm) > 40
-    assert np.abs(S - S2).max() / np.abs(S).max() < 3e-5
-    assert np.abs(D - D2).max() / np.abs(D).max() < 3e-5
-    assert np.allclose(np.diag(S), np.diag(S2), rtol=1e-8, atol=0)
+    tol_s, tol_d, tol_self = (3e-5, 3e-5, 1e-8) if rules == "fine" else DEFAULT_BOUNDS[body]
+    assert np.abs(S - S2).max() / np.abs(S).max() < tol_s
+    assert np.abs(D - D2).max() / np.abs(D).max() < tol_d
+    assert np.allclose(np.diag(S), np.diag(S2), rtol=tol_self, atol=0)
 
 
 def test_threads_give_the_same_matrix():

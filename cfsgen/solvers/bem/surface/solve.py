@@ -73,18 +73,23 @@ class SurfaceSettings:
     h_body: float = 1.0
     growth: float = 1.0
     edge_weights: bool = True
+    # The rules below are set by their error against a much finer set (5 x 5 far Gauss beyond 4
+    # diameters, 6 x 6 near pieces at 2.5 sizes, 16 x 32 Duffy): on the arm's bending example these
+    # move the readouts by 2e-5 at rest and c by 2e-5 of the largest |c| (BENCHMARKS.md, "Surface
+    # boundary elements"), fifty times below the discretisation's own error; finer rules cost time
+    # and change nothing a user can see.
     q_far: int = 3
     far_ratio: float = 2.5
     q_far2: int = 2
-    far2_ratio: float | None = None
-    q_near: int = 4
+    far2_ratio: float | None = 5.0
+    q_near: int = 3
     near_ratio: float = 1.5
     max_depth: int = 10
     tree_levels: int = 2  # near pieces shared by every point per frame: speed only (the same rule)
-    solve_rtol: float = 1e-10  # the kept factorisation's corrections stop at this residual (charges ~1e-9)
+    solve_rtol: float = 1e-8  # the kept factorisation's corrections stop at this residual (C within ~1e-9)
     max_corrections: int = 12
-    n_radial: int = 8  # on the square piece round the point (elongated panels' ends have the near rule): on the
-    n_angular: int = 16  # arm 8 x 16 moves C by 1e-8 and c by 1e-7 of the largest from 12 x 24, at half the cost
+    n_radial: int = 6  # on the square piece round the point (elongated panels' ends have the near rule)
+    n_angular: int = 12
 
     def refined(self, k: int) -> "SurfaceSettings":
         """These settings with every panel size halved ``k`` times (a refinement sequence)."""
