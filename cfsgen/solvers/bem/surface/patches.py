@@ -21,7 +21,7 @@ import numpy as np
 
 from cfsgen.solvers.bem.surface.geometry import NODES_1D, evaluate
 
-__all__ = ["Patches", "mechanics_patches", "box_patches", "sphere_patches", "disc_patches", "plate_patches"]
+__all__ = ["Patches", "mechanics_patches", "body_patches", "electrode_width", "box_patches", "sphere_patches", "disc_patches", "plate_patches"]
 
 # the four edges of a patch: (which parameter is constant, its value, the node at the edge's middle)
 EDGES = ((1, 0.0, 1), (0, 1.0, 5), (1, 1.0, 7), (0, 0.0, 3))
@@ -197,6 +197,11 @@ def plate_patches(rects, n: int = 1, eps_behind=1.0, eps_front=1.0) -> Patches:
 def mechanics_patches(scene, mechanics) -> Patches:
     """One patch per boundary face of the mechanics' hex27 mesh, with the scene's electrodes.
 
+    A scene with electrode rectangles (``scene.electrodes``: the built-in
+    boxes) takes the box path below; a body whose electrodes are its mesh's
+    ``electrode_<n>`` boundaries (a body from a mesh file, any hex27 body)
+    takes :func:`body_patches`.
+
     Parameters
     ----------
     scene : :class:`cfsgen.config.Scene` (electrodes, ``material.eps_r``).
@@ -210,6 +215,8 @@ def mechanics_patches(scene, mechanics) -> Patches:
     (``scene.electrode_placements()``, in reference coordinates) are clipped
     to each face and kept in its parameters, so they stretch with the body.
     """
+    if not scene.electrodes:
+        return body_patches(mechanics, float(scene.material.eps_r))
     mesh = mechanics.body.mesh
     X = np.asarray(mechanics.field.X)
     lookup = {tuple(np.round(x, 9)): k for k, x in enumerate(X)}
@@ -252,3 +259,92 @@ def mechanics_patches(scene, mechanics) -> Patches:
     nodes = np.array(nodes)
     m = len(nodes)
     return Patches(nodes, np.full(m, eps), np.ones(m), elec, node_index=np.array(index))
+
+
+def body_patches(mechanics, eps_r: float) -> Patches:
+    """One patch per boundary face of any hex27 body, its electrodes the mesh's ``electrode_<n>`` faces.
+
+    Parameters
+    ----------
+    mechanics : :class:`cfsgen.solvers.mechanics.Mechanics` (its ``body``: the mesh and its named
+        boundaries, facet indices; its ``field``: the quadratic field whose dofs are the nodes).
+    eps_r : relative permittivity of the silicone.
+
+    A face's 9 nodes are the quadratic field's dofs on it (4 corners, the 4
+    edges' and the face's own), wherever they lie: on a curved body (mid-nodes
+    on a circle) the patch is the curved face.  The patch is oriented so that
+    x_s x x_t at its centre points away from its cell's centre node: out of
+    the silicone, into the air outside or into a chamber (the silicone behind,
+    ``eps_r``; air in front, 1).  Electrode ``electrode_<n>`` (1-based) is
+    electrode n - 1 on each of its faces, the whole face: ``(n - 1, 0, 1, 0, 1)``.
+    """
+    body = mechanics.body
+    mesh = body.mesh
+    basis = mechanics.field.basis
+    X = np.asarray(mechanics.field.X)
+    bf = mesh.boundary_facets()
+    corners = mesh.facets[:, bf]  # (4, nf): a cycle round each face
+    edge_of = {(int(a), int(b)): k for k, (a, b) in enumerate(np.sort(mesh.edges, axis=0).T)}
+    nodal, edge, facet, interior = (basis.nodal_dofs[0], basis.edge_dofs[0], basis.facet_dofs[0], basis.interior_dofs[0])
+    index = np.empty((bf.size, 9), dtype=np.int64)
+    # patch node a = 3 j + i at (s_i, t_j): corners at (0,0) (1,0) (1,1) (0,1) <- the cycle c0 c1 c2 c3
+    for a, k in zip((0, 2, 8, 6), range(4)):
+        index[:, a] = nodal[corners[k]]
+    for a, (k0, k1) in zip((1, 5, 7, 3), ((0, 1), (1, 2), (2, 3), (3, 0))):
+        lo, hi = np.minimum(corners[k0], corners[k1]), np.maximum(corners[k0], corners[k1])
+        index[:, a] = edge[[edge_of[(int(u), int(v))] for u, v in zip(lo, hi)]]
+    index[:, 4] = facet[bf]
+    nodes = X[index]
+    # outward: the normal at the patch's centre against the direction from the cell's centre node
+    _, xs, xt = evaluate(nodes, np.full((bf.size, 1), 0.5), np.full((bf.size, 1), 0.5))
+    away = nodes[:, 4] - X[interior[mesh.f2t[0, bf]]]
+    flip = np.einsum("nk,nk->n", np.cross(xs[:, 0], xt[:, 0]), away) < 0
+    index[flip] = index[flip].reshape(-1, 3, 3).transpose(0, 2, 1).reshape(-1, 9)  # swap s and t
+    nodes = X[index]
+    patch_of = {int(f): k for k, f in enumerate(bf)}
+    elec: list = [[] for _ in range(bf.size)]
+    for name in body.electrode_names:
+        e = int(name.split("_")[1]) - 1
+        for f in np.asarray(body.boundaries[name]):
+            elec[patch_of[int(f)]].append((e, 0.0, 1.0, 0.0, 1.0))
+    m = bf.size
+    return Patches(nodes, np.full(m, float(eps_r)), np.ones(m), elec, node_index=index)
+
+
+def electrode_width(p: Patches) -> float:
+    """The narrowest electrode's width, m, in the reference configuration: for each electrode (a
+    union of whole patches) the shorter side of the rectangle of its area A and perimeter P,
+    ``P / 4 - sqrt(P^2 / 16 - A)`` (exact for a rectangle, curved or not; a rounder shape, whose
+    P^2 / 16 falls below A, a disc say, gets ``P / 4``).
+
+    The level sizes of :class:`~cfsgen.solvers.bem.surface.SurfaceSettings` are in units of it,
+    as they are of the narrowest rectangle's side on the built-in scenes, so a level means the
+    same panels however many mesh faces an electrode spans.
+    """
+    gp, gw = _gauss(6)
+    n_e = p.n_electrodes
+    area, perimeter = np.zeros(n_e), np.zeros(n_e)
+    for k, rects in enumerate(p.electrodes):
+        for e, s0, s1, t0, t1 in rects:
+            if (s0, s1, t0, t1) != (0.0, 1.0, 0.0, 1.0):
+                raise ValueError("electrode_width: electrodes must be whole patches")
+            s, t = np.meshgrid(gp, gp, indexing="ij")
+            _, xs, xt = evaluate(p.nodes[k:k + 1], s.reshape(1, -1), t.reshape(1, -1))
+            area[e] += float(np.linalg.norm(np.cross(xs[0], xt[0]), axis=-1) @ np.outer(gw, gw).ravel())
+            for edge, (d, c, _) in enumerate(EDGES):
+                q = p.neighbour[k, edge]
+                if q >= 0 and any(r[0] == e for r in p.electrodes[q]):
+                    continue
+                ss, tt = (np.full_like(gp, c), gp) if d == 0 else (gp, np.full_like(gp, c))
+                _, xs, xt = evaluate(p.nodes[k:k + 1], ss[None], tt[None])
+                perimeter[e] += float(np.linalg.norm((xt if d == 0 else xs)[0], axis=-1) @ gw)
+    if not n_e:
+        raise ValueError("electrode_width: the patches carry no electrode")
+    q = perimeter / 4
+    return float(np.min(q - np.sqrt(np.maximum(q * q - area, 0.0))))
+
+
+def _gauss(q: int):
+    """Gauss-Legendre points and weights on [0, 1]."""
+    x, w = np.polynomial.legendre.leggauss(q)
+    return 0.5 * (x + 1), 0.5 * w

@@ -34,7 +34,7 @@ from cfsgen.solvers.core import cellwise
 from cfsgen.solvers.bem.surface.geometry import SurfaceGeometryError
 from cfsgen.solvers.bem.surface.kernels import assemble_rows, near_trees, panel_points_rows, tree_size
 from cfsgen.solvers.bem.surface.panels import Panels, build_panels
-from cfsgen.solvers.bem.surface.patches import Patches, mechanics_patches
+from cfsgen.solvers.bem.surface.patches import Patches, electrode_width, mechanics_patches
 from cfsgen.solvers.bem.surface.quadrature import duffy_rule, gauss_square, weight_at, param_map
 
 __all__ = ["EPS0", "KeptFactor", "SurfaceSettings", "SurfaceResult", "SurfaceSystem", "SurfaceSolver", "solve_patches"]
@@ -392,8 +392,10 @@ class SurfaceSolver:
         self.scene = scene
         self.settings = settings or SurfaceSettings()
         self.patches = mechanics_patches(scene, mechanics)
-        width = min(min(pl.s[1] - pl.s[0], pl.z[1] - pl.z[0]) for pl in scene.electrode_placements())
-        self.system = SurfaceSystem(self.patches, self.settings, width, n_electrodes=len(scene.electrodes))
+        places = scene.electrode_placements()  # none on a body whose electrodes are its mesh's faces
+        width = (min(min(pl.s[1] - pl.s[0], pl.z[1] - pl.z[0]) for pl in places) if places
+                 else electrode_width(self.patches))
+        self.system = SurfaceSystem(self.patches, self.settings, width, n_electrodes=len(places) or self.patches.n_electrodes)
         self.pairs = tuple(scene.readout_pairs())
         self._X = self.patches.nodes
         self.kept = KeptFactor()  # the frames' factorisation (the rest solve keeps none)
