@@ -108,8 +108,15 @@ def sim(
             scene_body_mesh(sc)
     except ConfigError as err:
         sim_fail(str(err))
-    if sc.geometry.mesh is not None and not mechanics_only:
-        sim_fail(f"geometry.mesh: readouts of a body from a mesh file are not computed yet ({sc.geometry.mesh.path}); "
+    if not mechanics_only:
+        from cfsgen.resolve import check_readout_level
+
+        try:
+            check_readout_level(sc)  # a body from a mesh file: surface levels only
+        except ConfigError as err:
+            sim_fail(str(err))
+    if sc.geometry.cylinder is not None and not mechanics_only:  # its curved electrodes: no readouts yet
+        sim_fail(f"geometry.cylinder: readouts of a round body (scene {sc.name!r}) are not computed yet; "
                  "use --mechanics-only")
     if not mechanics_only and not sc.readout_pairs():
         sim_fail(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --mechanics-only")

@@ -119,6 +119,9 @@ def check_inputs(
     sc = resolved.scene
     if family not in sc.families:
         raise InputError(f"--family: scene {sc.name!r} has no family {family!r}; it has {', '.join(sc.families)}")
+    if capacitance and sc.geometry.cylinder is not None:  # its curved electrodes: no readouts yet
+        raise InputError(f"geometry.cylinder: readouts of a round body (scene {sc.name!r}) are not computed "
+                         "yet; use --no-capacitance")
     if capacitance and not sc.readout_pairs():
         raise InputError(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --no-capacitance")
     if sc.geometry.mesh is not None:  # a body from a mesh file: read and checked before any work
@@ -129,8 +132,12 @@ def check_inputs(
         except ConfigError as err:
             raise InputError(str(err)) from None
         if capacitance:
-            raise InputError(f"geometry.mesh: readouts of a body from a mesh file are not computed yet "
-                             f"({sc.geometry.mesh.path}); use --no-capacitance")
+            from cfsgen.resolve import check_readout_level
+
+            try:
+                check_readout_level(sc)  # surface levels only
+            except ConfigError as err:
+                raise InputError(str(err)) from None
     try:
         rg = load_ranges(ranges) if ranges is not None else SamplingRanges()
         base = FAMILIES[family]()

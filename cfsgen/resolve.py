@@ -38,7 +38,7 @@ from cfsgen.solvers.bem.surface import SurfaceSettings
 from cfsgen.solvers.bem.surface_levels import is_surface_level, surface_settings
 from cfsgen.solvers.electrostatics.levels import EsLevel, resolve_level
 
-__all__ = ["Resolved", "resolve_scene", "resolve_load", "scene_from", "electrostatics_of"]
+__all__ = ["Resolved", "resolve_scene", "resolve_load", "scene_from", "electrostatics_of", "check_readout_level"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,17 @@ def electrostatics_of(sc: Scene) -> EsLevel | SurfaceSettings:
     if is_surface_level(name):
         return surface_settings(name)
     return resolve_level(sc)
+
+
+def check_readout_level(sc: Scene) -> None:
+    """Raise :class:`ConfigError` where ``sc``'s electrostatics level cannot give its readouts: the air
+    grid is built round a box, so a body from a mesh file needs a surface level."""
+    name = sc.discretisation.electrostatics_level
+    if sc.geometry.mesh is not None and not is_surface_level(name):
+        raise ConfigError(f"discretisation.electrostatics_level: {name!r} is an air-grid level, and the air grid "
+                          f"cannot follow a body from a mesh file ({sc.geometry.mesh.path}); use a surface level "
+                          "(--es-level surface, surface-x2 or surface-x4, or electrostatics_level = \"surface\" "
+                          "under [discretisation] in the config)")
 
 
 def scene_from(scene: str | None = None, config: str | Path | None = None) -> Scene:

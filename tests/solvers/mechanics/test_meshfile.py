@@ -312,7 +312,7 @@ def test_scene_checks_layers_and_bounding_box(tmp_path, small):
 
 
 def test_cfs_sim_refuses_a_bad_mesh_before_work(tmp_path, small):
-    """Exit 2, one line naming the file and the problem, nothing written; a good file runs only mechanics-only."""
+    """Exit 2, one line naming the file and the problem, nothing written; a good file's readouts need a surface level."""
     g = _groups(small)
     g["electrode_2"] = np.union1d(g["electrode_2"], g["electrode_1"][:1])
     write_mesh_file(small, tmp_path / "bad.msh", groups=g)
@@ -330,6 +330,8 @@ def test_cfs_sim_refuses_a_bad_mesh_before_work(tmp_path, small):
     assert r.stderr.strip() == f"cfs-sim: error: mesh file {tmp_path / 'bad.msh'}: electrodes 'electrode_1' and 'electrode_2' overlap: they share 1 faces"
     assert not out.exists()
     write_mesh_file(small, tmp_path / "bad.msh")
-    r = run()
-    assert r.returncode == 2 and "readouts of a body from a mesh file are not computed yet" in r.stderr
-    assert "--mechanics-only" in r.stderr and not out.exists()
+    r = run("--es-level", "h20-sparse-coarsened")
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("cfs-sim: error: discretisation.electrostatics_level: 'h20-sparse-coarsened' is an "
+                               "air-grid level, and the air grid cannot follow a body from a mesh file"), r.stderr
+    assert "--es-level surface" in r.stderr and not out.exists()

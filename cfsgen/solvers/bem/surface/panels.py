@@ -77,9 +77,47 @@ def features(p: Patches, k: int) -> list[tuple]:
                 if q >= 0 and any(r[0] == e for r in p.electrodes[q]):
                     continue
             out.append((d, c, a, b, "E", e))
+    out += _edges_from_neighbours(p, k)
     for edge, (d, c, _) in enumerate(EDGES):
         if p.fold[k, edge]:
             out.append((d, c, 0.0, 1.0, "B", -1))
+    return out
+
+
+# the patch nodes where each edge of EDGES starts and ends (its running parameter at 0 and 1)
+_EDGE_ENDS = ((0, 2), (2, 8), (6, 8), (0, 6))
+
+
+def _edges_from_neighbours(p: Patches, k: int) -> list[tuple]:
+    """Electrode edges on patch ``k``'s edges from the electrodes of the patches across them.
+
+    An electrode whose side lies on a patch edge (an electrode face next to a bare face, as
+    electrodes made of whole mesh faces are) has its edge on both patches: the bare one needs its
+    panels refined towards it too, where the charge grows like r^-1/2 from both sides.
+    """
+    out = []
+    for edge, (d, c, _) in enumerate(EDGES):
+        q = int(p.neighbour[k, edge])
+        if q < 0 or not p.electrodes[q]:
+            continue
+        mine = {r[0] for r in p.electrodes[k]}
+        back = [f for f in range(4) if p.neighbour[q, f] == k
+                and np.allclose(p.nodes[q, EDGES[f][2]], p.nodes[k, EDGES[edge][2]], rtol=0.0, atol=1e-12)]
+        if not back:
+            continue
+        f = back[0]
+        df, cf, _ = EDGES[f]
+        a0, a1 = _EDGE_ENDS[edge]
+        b0, _ = _EDGE_ENDS[f]
+        same = np.linalg.norm(p.nodes[q, b0] - p.nodes[k, a0]) < np.linalg.norm(p.nodes[q, b0] - p.nodes[k, a1])
+        for e, s0, s1, t0, t1 in p.electrodes[q]:
+            if e in mine:
+                continue
+            lo, hi = (s0, s1, t0, t1)[2 * df], (s0, s1, t0, t1)[2 * df + 1]
+            if abs((lo if cf == 0.0 else hi) - cf) > _TOL:
+                continue  # this side of the rectangle is not on the shared edge
+            a, b = (t0, t1) if df == 0 else (s0, s1)
+            out.append((d, c, a, b, "E", e) if same else (d, c, 1.0 - b, 1.0 - a, "E", e))
     return out
 
 
