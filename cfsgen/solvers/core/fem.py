@@ -6,6 +6,14 @@ shape-function gradients at the quadrature points, quadrature weights, the
 element-to-dof map, the CSR sparsity pattern and the scatter map from element
 matrices into it, and facet data for surface loads.
 
+The geometry map of a cell is its mesh's: on a :class:`skfem.MeshHex` (the box
+meshes) the trilinear map of its 8 corners, on a :class:`skfem.MeshHex2` (the
+O-grid of a cylinder, a mesh file's curved cells) the quadratic isoparametric
+map of its 27 nodes, so that ``X``, ``dNdX`` and ``w`` (and the facets' normals
+and weights) are those of the curved cell; the kernels see only these arrays.
+A straight-sided cell's quadratic map equals its trilinear one up to rounding
+only, so straight meshes stay :class:`~skfem.MeshHex` (bit for bit as before).
+
 Axis conventions (used by the kernels): ``dNdX[e, q, a, J]`` is the gradient of
 local shape function ``a`` with respect to reference coordinate ``X_J`` at
 quadrature point ``q`` of cell ``e`` (1/m); ``w[e, q]`` the quadrature weight
@@ -18,9 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from skfem import Basis, ElementHex2, FacetBasis, MeshHex
+from skfem import Basis, ElementHex2, FacetBasis, MeshHex, MeshHex2
 
-__all__ = ["ReferenceField", "FacetField", "reference_field", "facet_field", "csr_pattern"]
+__all__ = ["ReferenceField", "FacetField", "reference_field", "facet_field", "csr_pattern", "is_curved"]
 
 
 @dataclass(frozen=True)
@@ -79,18 +87,31 @@ class FacetField:
         return np.bincount(self.conn.ravel(), weights=np.einsum("fqa,fq->fa", self.N, self.w).ravel(), minlength=n_nodes)
 
 
+def is_curved(mesh: MeshHex) -> bool:
+    """Whether ``mesh``'s cells carry the quadratic (27-node) geometry map rather than the trilinear one."""
+    return isinstance(mesh, MeshHex2)
+
+
 def reference_field(mesh: MeshHex, intorder: int = 5) -> ReferenceField:
     """Quadrature data of a Q2 field on ``mesh``; ``intorder`` is the exact degree.
 
     5 is 3x3x3 Gauss (the full rule); 3 is 2x2x2 Gauss, the reduced rule of the
     volumetric energy under selective reduced integration (cfsgen/solvers/mechanics/body.py).
+    On a :class:`~skfem.MeshHex2` the field is isoparametric: gradients and
+    weights are those of each cell's quadratic map, and ``X`` its 27 nodes
+    (the field's dofs number the mesh's nodes the mesh's way).
     """
     basis = Basis(mesh, ElementHex2(), intorder=intorder)
     grads = np.stack([basis.basis[a][0].grad for a in range(27)], axis=0)  # (27, 3, nel, nqp)
     dNdX = np.ascontiguousarray(grads.transpose(2, 3, 0, 1))
+    X = basis.doflocs
+    if is_curved(mesh):  # the nodes themselves, not their images under the map
+        if mesh.doflocs.shape != X.shape:
+            raise ValueError(f"a curved mesh has {mesh.doflocs.shape[1]} nodes, its Q2 field {X.shape[1]} dofs")
+        X = mesh.doflocs
     return ReferenceField(
         basis=basis,
-        X=np.ascontiguousarray(basis.doflocs.T),
+        X=np.ascontiguousarray(X.T),
         conn=np.ascontiguousarray(basis.element_dofs.T.astype(np.int64)),
         dNdX=dNdX,
         w=np.ascontiguousarray(basis.dx),
@@ -98,7 +119,8 @@ def reference_field(mesh: MeshHex, intorder: int = 5) -> ReferenceField:
 
 
 def facet_field(mesh: MeshHex, facets: np.ndarray, intorder: int = 5) -> FacetField:
-    """Quadrature data of the Q2 field on boundary ``facets`` (numbers of ``mesh``)."""
+    """Quadrature data of the Q2 field on boundary ``facets`` (numbers of ``mesh``), on the facets'
+    geometry: flat (bilinear) on a :class:`~skfem.MeshHex`, quadratic on a :class:`~skfem.MeshHex2`."""
     facets = np.asarray(facets, dtype=np.int64)
     fb = FacetBasis(mesh, ElementHex2(), facets=facets, intorder=intorder)
     vals = np.stack([fb.basis[a][0].value for a in range(27)], axis=0)  # (27, nf, nqp)

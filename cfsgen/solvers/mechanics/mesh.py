@@ -9,7 +9,10 @@ cells may be graded towards the chamber's faces, and so towards its inner
 edges (``Discretisation.corner_grading``).
 
 Meshes are skfem :class:`~skfem.MeshHex` objects (trilinear geometry, exact for
-boxes); the solvers put quadratic (27-node) fields on them.
+boxes); the solvers put quadratic (27-node) fields on them.  A body with curved
+cells (a cylinder's O-grid, :mod:`.roundmesh`; a mesh file's curved cells) is a
+:class:`~skfem.MeshHex2` in the same :class:`BodyMesh`, and the fields on it are
+isoparametric (:mod:`cfsgen.solvers.core.fem`).
 """
 
 from __future__ import annotations
@@ -89,7 +92,8 @@ def mechanics_cells(scene: Scene, disc: Discretisation | None = None) -> dict[st
 
 @dataclass(frozen=True)
 class BodyMesh:
-    """A hexahedral body mesh and the facet sets of its named boundaries."""
+    """A hexahedral body mesh (trilinear :class:`~skfem.MeshHex` or curved :class:`~skfem.MeshHex2`)
+    and the facet sets of its named boundaries."""
 
     mesh: MeshHex
     boundaries: dict[str, np.ndarray]

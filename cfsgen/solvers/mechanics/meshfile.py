@@ -2,9 +2,12 @@
 
 :func:`read_mesh_file` reads a gmsh MSH 4.1 file (with meshio) in a stated
 length unit and returns the :class:`~cfsgen.solvers.mechanics.mesh.BodyMesh`
-the mechanics takes: the corner nodes of the hexahedra as an skfem
-:class:`~skfem.MeshHex` (trilinear geometry, as the built-in meshes; the
-solvers put quadratic fields on it) and the facet sets of the file's
+the mechanics takes: straight-sided hexahedra (the 19 higher-order nodes where
+the trilinear map of the corners puts them) as an skfem :class:`~skfem.MeshHex`
+of their corners (trilinear geometry, as the built-in box meshes, bit for bit),
+a file with curved hexahedra as an :class:`~skfem.MeshHex2` of all 27 nodes
+(the quadratic isoparametric geometry of every cell; the solvers put quadratic
+fields on either), and the facet sets of the file's
 surface groups under the names the built-in meshes use (``clamp``, ``tip``,
 ``outer``, ``chamber``, ``electrode_<n>``).  :func:`scene_body_mesh` adds the
 checks against the scene (its layers' electrodes, its bounding box).
@@ -18,9 +21,7 @@ found is a :class:`MeshFileError` (a :class:`~cfsgen.config.ConfigError`:
 the commands report it as bad input, exit status 2) naming the file and the
 problem; reading the file does no other work and writes nothing.
 
-Not yet carried: curved elements (the 19 higher-order nodes of a hexahedron
-must lie where the trilinear map of its corners puts them; a file with
-curved elements is refused, not flattened) and 10-node tetrahedra (refused).
+Not yet carried: 10-node tetrahedra (refused).
 """
 
 from __future__ import annotations
@@ -29,7 +30,9 @@ import re
 from pathlib import Path
 
 import numpy as np
-from skfem import MeshHex
+from skfem import ElementHex2, MeshHex, MeshHex2
+
+from cfsgen.solvers.core.fem import is_curved
 
 from cfsgen.config import ConfigError, Scene
 from cfsgen.solvers.mechanics.mesh import BodyMesh
@@ -50,13 +53,39 @@ _EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4)
 _FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 2, 6, 7), (0, 1, 2, 3), (4, 5, 6, 7))
 HEX27_REFERENCE = np.vstack([_CORNERS, [_CORNERS[list(e)].mean(0) for e in _EDGES],
                              [_CORNERS[list(f)].mean(0) for f in _FACES], [[0.5, 0.5, 0.5]]])
-# the trilinear shape functions of the corners at those points, (27, 8), and their gradients (27, 8, 3)
+# the trilinear shape functions of the corners at those points, (27, 8)
 _S = np.prod(np.where(_CORNERS[None] == 1, HEX27_REFERENCE[:, None], 1 - HEX27_REFERENCE[:, None]), axis=2)
-_DS = np.stack([np.prod(np.where(_CORNERS[None] == 1, HEX27_REFERENCE[:, None], 1 - HEX27_REFERENCE[:, None])
-                        * (np.arange(3) != k) + (np.arange(3) == k) * np.where(_CORNERS[None] == 1, 1.0, -1.0), axis=2)
-                for k in range(3)], axis=2)
 # skfem's corner order: skfem corner i is meshio corner _TO_SKFEM[i]
 _TO_SKFEM = np.array([int(np.nonzero((_CORNERS == d).all(axis=1))[0][0]) for d in MeshHex().doflocs.T])
+# skfem's 27 local nodes (ElementHex2): skfem node j is meshio node _TO_SKFEM27[j], and back.  skfem's
+# element reference is the point reflection x -> 1 - x of the corner order of its meshes (MeshHex().doflocs,
+# which _TO_SKFEM follows); the same reflection for all 27 nodes keeps the corners as _TO_SKFEM numbers them.
+_TO_SKFEM27 = np.array([int(np.nonzero((HEX27_REFERENCE == 1 - d).all(axis=1))[0][0]) for d in ElementHex2().doflocs])
+assert np.array_equal(_TO_SKFEM27[:8], _TO_SKFEM)
+_FROM_SKFEM27 = np.argsort(_TO_SKFEM27)
+
+
+def _lagrange2(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Values and derivatives of the 1-D quadratic Lagrange polynomials of the nodes 0, 1/2, 1 at ``x``, (n, 3)."""
+    v = np.stack([2 * (x - 0.5) * (x - 1), 4 * x * (1 - x), 2 * x * (x - 0.5)], axis=-1)
+    d = np.stack([4 * x - 3, 4 - 8 * x, 4 * x - 1], axis=-1)
+    return v, d
+
+
+def _quadratic_gradients(points: np.ndarray) -> np.ndarray:
+    """(n_points, 27, 3) reference gradients of the 27 quadratic shape functions (meshio's order) at ``points``."""
+    idx = np.rint(2 * HEX27_REFERENCE).astype(int)  # which of 0, 1/2, 1 along each axis
+    v, d = zip(*(_lagrange2(points[:, k]) for k in range(3)))
+    out = np.empty((points.shape[0], 27, 3))
+    for k in range(3):
+        out[:, :, k] = np.prod([(d if j == k else v)[j][:, idx[:, j]] for j in range(3)], axis=0)
+    return out
+
+
+# where a cell's Jacobian is checked: its 27 nodes and the 3 x 3 x 3 Gauss points
+_G = 0.5 + 0.5 * np.sqrt(0.6) * np.array([-1.0, 0.0, 1.0])
+_CHECK_POINTS = np.vstack([HEX27_REFERENCE, np.stack(np.meshgrid(_G, _G, _G, indexing="ij"), -1).reshape(-1, 3)])
+_DQ = _quadratic_gradients(_CHECK_POINTS)
 # meshio's biquadratic quadrilateral: 4 corners, then 4 edge midpoints and the centre
 _QUADS = {"quad": 4, "quad9": 9}
 _LINEAR_HINT = ("in gmsh, mesh with second-order elements, complete: `gmsh -3 -order 2` with "
@@ -99,10 +128,13 @@ def read_mesh_file(path: str | Path, unit: str) -> BodyMesh:
     groups = _groups(m, bad)
     hexes = _volume_cells(m, groups["body"], bad)
     X = np.asarray(m.points, dtype=float)[:, :3]
-    corners = _check_elements(X, hexes, bad, unit)
+    corners, curved = _check_elements(X, hexes, bad, unit)
     used, t = np.unique(corners, return_inverse=True)
     t = t.reshape(corners.shape)
-    mesh = MeshHex(np.ascontiguousarray(UNIT_SCALE[unit] * X[used].T), np.ascontiguousarray(t[:, _TO_SKFEM].T, dtype=np.int32))
+    if curved:
+        mesh = _curved_mesh(UNIT_SCALE[unit] * X, hexes, bad)
+    else:
+        mesh = MeshHex(np.ascontiguousarray(UNIT_SCALE[unit] * X[used].T), np.ascontiguousarray(t[:, _TO_SKFEM].T, dtype=np.int32))
     local = np.full(X.shape[0], -1, dtype=np.int64)
     local[used] = np.arange(used.size)
     boundary = mesh.boundary_facets()
@@ -165,7 +197,9 @@ def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: d
     """Write ``body`` as a gmsh MSH 4.1 file of 27-node hexahedra, coordinates in ``unit``.
 
     The higher-order nodes are placed by the trilinear map of each cell's
-    corners (the geometry the mechanics uses).  Physical groups: ``body``
+    corners on a :class:`~skfem.MeshHex`, and are the mesh's own nodes on a
+    curved :class:`~skfem.MeshHex2` (the geometry the mechanics uses either
+    way).  Physical groups: ``body``
     (every cell) and one quadrilateral (9-node) surface group per entry of
     ``groups`` (facet indices of ``body.mesh``; default: ``clamp``, ``tip``,
     ``chamber`` if any and the electrodes of ``body.boundaries``).  Nodes
@@ -178,18 +212,27 @@ def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: d
     if groups is None:
         names = ["clamp", "tip"] + (["chamber"] if "chamber" in body.boundaries else []) + body.electrode_names
         groups = {k: body.boundaries[k] for k in names}
-    X = mesh.p.T / UNIT_SCALE[unit]
-    corners = np.empty((mesh.t.shape[1], 8), dtype=np.int64)
-    corners[:, _TO_SKFEM] = mesh.t.T
-    # higher-order nodes: one per edge, face and cell of the mesh, shared between cells
-    edge_keys = np.sort(corners[:, np.array(_EDGES)], axis=2).reshape(-1, 2)
-    face_keys = np.sort(corners[:, np.array(_FACES)], axis=2).reshape(-1, 4)
-    ue, ie = np.unique(edge_keys, axis=0, return_inverse=True)
-    uf, if_ = np.unique(face_keys, axis=0, return_inverse=True)
-    n0, ne, nf, nc = X.shape[0], ue.shape[0], uf.shape[0], corners.shape[0]
-    points = np.vstack([X, X[ue].mean(axis=1), X[uf].mean(axis=1), X[corners].mean(axis=1)])
-    hex27 = np.hstack([corners, n0 + ie.reshape(nc, 12), n0 + ne + if_.reshape(nc, 6),
-                       (n0 + ne + nf + np.arange(nc))[:, None]])
+    nc = mesh.t.shape[1]
+    if is_curved(mesh):  # every node is the mesh's own: the field's dofs, corners first
+        points = mesh.doflocs.T / UNIT_SCALE[unit]
+        hex27 = mesh.dofs.element_dofs.T[:, _FROM_SKFEM27].astype(np.int64)
+        corners = hex27[:, :8]
+    else:
+        X = mesh.p.T / UNIT_SCALE[unit]
+        corners = np.empty((nc, 8), dtype=np.int64)
+        corners[:, _TO_SKFEM] = mesh.t.T
+        # higher-order nodes: one per edge, face and cell of the mesh, shared between cells
+        edge_keys = np.sort(corners[:, np.array(_EDGES)], axis=2).reshape(-1, 2)
+        face_keys = np.sort(corners[:, np.array(_FACES)], axis=2).reshape(-1, 4)
+        ue, ie = np.unique(edge_keys, axis=0, return_inverse=True)
+        uf, if_ = np.unique(face_keys, axis=0, return_inverse=True)
+        n0, ne, nf = X.shape[0], ue.shape[0], uf.shape[0]
+        points = np.vstack([X, X[ue].mean(axis=1), X[uf].mean(axis=1), X[corners].mean(axis=1)])
+        hex27 = np.hstack([corners, n0 + ie.reshape(nc, 12), n0 + ne + if_.reshape(nc, 6),
+                           (n0 + ne + nf + np.arange(nc))[:, None]])
+    # the node of each edge (its two corners) and face (its four corners), sorted keys
+    edge_index = dict(zip(map(tuple, np.sort(corners[:, np.array(_EDGES)], axis=2).reshape(-1, 2)), hex27[:, 8:20].ravel()))
+    face_index = dict(zip(map(tuple, np.sort(corners[:, np.array(_FACES)], axis=2).reshape(-1, 4)), hex27[:, 20:26].ravel()))
     # a face's nodes in the quad9 order: its corners as a cell face lists them, edge midpoints, centre
     f_corners = np.sort(mesh.facets, axis=0).T
     cells = [meshio.CellBlock("hexahedron27", hex27)]
@@ -197,14 +240,12 @@ def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: d
     field_data = {"body": np.array([1, 3])}
     dim_tags = np.zeros((points.shape[0], 2), dtype=int)
     dim_tags[:] = (3, 1)
-    face_index = {tuple(k): i for i, k in enumerate(uf)}
-    edge_index = {tuple(k): i for i, k in enumerate(ue)}
     for tag, (name, facets) in enumerate(groups.items(), start=2):
         quads = []
         for f in np.asarray(facets):
             c = _cycle(mesh.facets[:, f])
-            mids = [n0 + edge_index[tuple(sorted((c[a], c[(a + 1) % 4])))] for a in range(4)]
-            quads.append(list(c) + mids + [n0 + ne + face_index[tuple(f_corners[f])]])
+            mids = [edge_index[tuple(sorted((c[a], c[(a + 1) % 4])))] for a in range(4)]
+            quads.append(list(c) + mids + [face_index[tuple(f_corners[f])]])
         quads = np.array(quads, dtype=np.int64).reshape(-1, 9)
         cells.append(meshio.CellBlock("quad9", quads))
         physical.append(np.full(len(quads), tag))
@@ -284,8 +325,12 @@ def _where(X: np.ndarray, unit: str) -> str:
     return "(" + ", ".join(f"{x:.6g}" for x in X) + f") {unit}"
 
 
-def _check_elements(X: np.ndarray, hexes: np.ndarray, bad, unit: str) -> np.ndarray:
-    """The corners (n, 8) of ``hexes`` after checking that no element is curved, inverted or degenerate."""
+def _check_elements(X: np.ndarray, hexes: np.ndarray, bad, unit: str) -> tuple[np.ndarray, bool]:
+    """The corners (n, 8) of ``hexes`` after checking that no element is inverted or degenerate, and
+    whether any is curved (higher-order nodes off the trilinear map of its corners).
+
+    The Jacobian checked is the quadratic map's of all 27 nodes (the trilinear one's on a
+    straight-sided cell), at the 27 nodes and the 3 x 3 x 3 Gauss points."""
     P = X[hexes]  # (n, 27, 3)
     corners = P[:, :8]
     size = np.max(np.linalg.norm(corners[:, :, None] - corners[:, None], axis=3), axis=(1, 2))  # largest diagonal
@@ -293,7 +338,7 @@ def _check_elements(X: np.ndarray, hexes: np.ndarray, bad, unit: str) -> np.ndar
         k = int(np.argmax(size == 0))
         raise bad(f"{np.count_nonzero(size == 0)} degenerate element(s) (all corners at one point), the first is "
                   f"hexahedron {k + 1} of the 'body' group, at {_where(P[k, 0], unit)}")
-    J = np.einsum("eai,qak->eqik", corners, _DS)  # dX/dxi at the 27 nodes
+    J = np.einsum("eai,qak->eqik", P, _DQ)  # dX/dxi of the quadratic map at the check points
     det = np.linalg.det(J) / size[:, None] ** 3
     tol = _REL_TOL
     inverted = np.any(det < -tol, axis=1)
@@ -308,13 +353,22 @@ def _check_elements(X: np.ndarray, hexes: np.ndarray, bad, unit: str) -> np.ndar
         raise bad(f"{np.count_nonzero(flat)} degenerate element(s) (zero volume at a node: collapsed edges or faces), "
                   f"the first is hexahedron {k + 1} of the 'body' group, centred at {_where(corners[k].mean(0), unit)}")
     off = np.max(np.linalg.norm(P - np.einsum("qa,eai->eqi", _S, corners), axis=2), axis=1) / size
-    if np.any(off > tol):
-        k = int(np.argmax(off > tol))
-        raise bad(f"{np.count_nonzero(off > tol)} curved element(s) (higher-order nodes off the straight-sided cell "
-                  f"by up to {np.max(off):.2g} of its size), the first is hexahedron {k + 1} of the 'body' group, "
-                  f"centred at {_where(corners[k].mean(0), unit)}; curved geometry is not carried yet: mesh with "
-                  "straight-sided elements (gmsh: Mesh.SecondOrderLinear = 1)")
-    return hexes[:, :8]
+    return hexes[:, :8], bool(np.any(off > tol))
+
+
+def _curved_mesh(X: np.ndarray, hexes: np.ndarray, bad) -> MeshHex2:
+    """The :class:`~skfem.MeshHex2` of the 27-node ``hexes`` (meshio's order) with nodes ``X`` (m).
+
+    Its corners are numbered as the straight-sided path numbers them (the file's corner nodes in
+    increasing order), its higher-order nodes by skfem's dofs; every cell's 27 nodes are checked to
+    be the file's (a higher-order node that two neighbouring cells do not share breaks that)."""
+    used, t = np.unique(hexes, return_inverse=True)
+    t = t.reshape(hexes.shape)[:, _TO_SKFEM27]
+    mesh = MeshHex2(np.ascontiguousarray(X[used].T), np.ascontiguousarray(t.T, dtype=np.int32))
+    if mesh.doflocs.shape[1] != used.size or not np.array_equal(mesh.doflocs[:, mesh.dofs.element_dofs], X[used][t].transpose(2, 1, 0)):
+        raise bad("its hexahedra do not share their higher-order nodes (an edge or face with a node for each of "
+                  "its elements): merge duplicate nodes in gmsh (Coherence Mesh) and write it again")
+    return mesh
 
 
 def _check_closed(mesh: MeshHex, boundary: np.ndarray, bad, unit: str) -> None:

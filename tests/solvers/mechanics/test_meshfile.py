@@ -240,13 +240,40 @@ def test_degenerate_element(tmp_path, small):
     assert "1 degenerate element(s) (zero volume at a node" in refused(tmp_path / "bad.msh")
 
 
-def test_curved_element_is_refused_not_flattened(tmp_path, small):
+def test_curved_element_is_carried_not_flattened(tmp_path, small):
+    """A cell whose centre node is 3 mm off the straight-sided cell's centre is read as curved
+    (all 27 nodes, quadratic geometry): the node is where the file puts it, and the bubble that
+    moving the centre node adds to the map leaves the cell's volume as it was (the centre node's
+    shape function integrates its divergence to zero), while straight cells stay trilinear."""
+    from skfem import MeshHex2
+
+    from cfsgen.solvers.core.fem import reference_field
+
     m = hex27_file(tmp_path, small)
     pts = m.points.copy()
-    pts[m.cells[0].data[3, 26]] += (0.01, 0.0, 0.0)  # the centre node of one cell, 1 cm off
+    node = m.cells[0].data[3, 26]
+    pts[node] += (0.003, 0.0, 0.0)  # the centre node of one 30 mm wide cell, 3 mm off
+    write_cells(tmp_path / "curved.msh", pts, blocks_of(m))
+    body = read_mesh_file(tmp_path / "curved.msh", "m")
+    assert isinstance(body.mesh, MeshHex2)
+    assert np.min(np.linalg.norm(body.mesh.doflocs.T - pts[node], axis=1)) == 0.0
+    assert np.array_equal(body.mesh.t, small.mesh.t)
+    for name, facets in small.boundaries.items():
+        assert np.array_equal(body.boundaries[name], facets), name
+    assert reference_field(body.mesh).volume == pytest.approx(0.1 * 0.1 * 1.0, rel=1e-13)
+    assert type(read_mesh_file(tmp_path / "full.msh", "m").mesh) is MeshHex  # straight cells: trilinear, as before
+
+
+def test_curved_element_folded_by_its_nodes_is_inverted(tmp_path, small):
+    """An edge's mid-node moved along the edge past its quarter point folds the quadratic map at the
+    edge's end (its Jacobian changes sign there): refused as inverted, as a misnumbered cell is."""
+    m = hex27_file(tmp_path, small)
+    pts = m.points.copy()
+    cell = m.cells[0].data[3]
+    a, b = pts[cell[0]], pts[cell[1]]
+    pts[cell[8]] = a + 0.2 * (b - a)  # the mid-node of edge (0, 1) at a fifth of it: J < 0 near corner 0
     write_cells(tmp_path / "bad.msh", pts, blocks_of(m))
-    msg = refused(tmp_path / "bad.msh")
-    assert "1 curved element(s)" in msg and "curved geometry is not carried yet" in msg
+    assert "2 inverted element(s) (negative Jacobian" in refused(tmp_path / "bad.msh")  # both cells on that edge
 
 
 def test_linear_and_incomplete_hexahedra(tmp_path, small):
