@@ -29,6 +29,7 @@ from cfsgen.config.scene import (
     RETIRED_LEVEL_NAMES,
     SVK,
     Box,
+    Cylinder,
     Discretisation,
     Electrode,
     ElectrodePlacement,
@@ -37,6 +38,7 @@ from cfsgen.config.scene import (
     MeshFile,
     NeoHookean,
     Ogden,
+    RoundElectrode,
     Scene,
     check_level_name,
     config_hash,
@@ -45,7 +47,7 @@ from cfsgen.config.scene import (
 )
 
 __all__ = [
-    "Box", "MeshFile", "Geometry", "SVK", "NeoHookean", "Ogden", "Material", "Electrode", "ElectrodePlacement", "Discretisation",
+    "Box", "MeshFile", "Cylinder", "RoundElectrode", "Geometry", "SVK", "NeoHookean", "Ogden", "Material", "Electrode", "ElectrodePlacement", "Discretisation",
     "Scene", "Bending", "TwistBend", "TwistElongate", "Inflation", "Load", "FAMILIES",
     "ConfigError", "config_hash", "validate_scene", "validate_load", "read_toml", "merge_tables",
     "parse_value", "parse_assignments", "format_validation_error", "check_level_name", "ES_LEVEL_NAMES", "SURFACE_LEVEL_NAMES",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math as _math
 from dataclasses import dataclass
 from typing import Annotated, Literal, Union
 
@@ -12,7 +13,7 @@ from pydantic import BaseModel, Field, ValidationError, field_validator, model_s
 from cfsgen.config.base import ConfigError, Frozen, format_validation_error
 from cfsgen.config.loads import FAMILIES
 
-__all__ = ["Box", "MeshFile", "Geometry", "SVK", "NeoHookean", "Ogden", "Material", "Electrode", "ElectrodePlacement", "Discretisation",
+__all__ = ["Box", "MeshFile", "Cylinder", "RoundElectrode", "Geometry", "SVK", "NeoHookean", "Ogden", "Material", "Electrode", "ElectrodePlacement", "Discretisation",
            "Scene", "ES_LEVEL_NAMES", "SURFACE_LEVEL_NAMES", "FORMER_LEVEL_NAMES", "RETIRED_LEVEL_NAMES", "check_level_name", "config_hash",
            "validate_scene"]
 
@@ -59,6 +60,32 @@ class MeshFile(Frozen):
         return v
 
 
+class RoundElectrode(Frozen):
+    """A curved electrode on a cylinder's mantle: the azimuths within half its arc ``width`` (m,
+    along the circle) of ``angle_deg`` (its centre, from +x towards +y), over ``z`` (m)."""
+
+    angle_deg: float
+    width: float = Field(..., gt=0, description="arc length, m")
+    z: tuple[float, float]
+
+    @field_validator("z")
+    @classmethod
+    def _range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not v[1] > v[0]:
+            raise ValueError(f"range {v} must have max > min")
+        return v
+
+
+class Cylinder(Frozen):
+    """A solid circular cylinder on the z axis (x = y = 0) of ``radius`` (m), spanning
+    ``geometry.body``'s z range (``body`` must be its bounding box), with curved
+    electrodes on its mantle, numbered from 1 in this order.  Meshed by
+    :mod:`cfsgen.solvers.mechanics.roundmesh` (curved 27-node hexahedra)."""
+
+    radius: float = Field(..., gt=0, description="m")
+    electrodes: tuple[RoundElectrode, ...] = ()
+
+
 class Geometry(Frozen):
     """A box-shaped body, optionally hollowed by one closed box chamber, or a body from a mesh file.
 
@@ -75,13 +102,15 @@ class Geometry(Frozen):
     clamp: Literal["z-", "z+"] = "z+"
     tip: Literal["z-", "z+"] = "z-"
     mesh: MeshFile | None = None
+    cylinder: Cylinder | None = None
 
     @model_serializer(mode="wrap")
     def _no_mesh_no_key(self, handler):
-        # a box body dumps (and so hashes: config_hash, caches, datasets) as before ``mesh`` existed
+        # a box body dumps (and so hashes: config_hash, caches, datasets) as before ``mesh`` and ``cylinder`` existed
         data = handler(self)
-        if self.mesh is None:
-            data.pop("mesh", None)
+        for key in ("mesh", "cylinder"):
+            if getattr(self, key) is None:
+                data.pop(key, None)
         return data
 
     @model_validator(mode="after")
@@ -91,11 +120,35 @@ class Geometry(Frozen):
         if self.mesh is not None and self.chamber is not None:
             raise ValueError("chamber: a body from a mesh file takes its chamber from the file's 'chamber' group; "
                              "remove geometry.chamber")
+        if self.cylinder is not None:
+            _check_cylinder(self)
         if self.chamber is not None:
             for k in range(3):
                 if not (self.body.lo[k] < self.chamber.lo[k] and self.chamber.hi[k] < self.body.hi[k]):
                     raise ValueError(f"chamber must lie strictly inside the body along axis {k}")
         return self
+
+
+def _check_cylinder(g: "Geometry") -> None:
+    """A cylinder body: no chamber nor mesh file, ``body`` its bounding box, electrodes on the mantle and apart."""
+    c = g.cylinder
+    if g.mesh is not None or g.chamber is not None:
+        raise ValueError("cylinder: a cylinder body takes no geometry.mesh nor geometry.chamber")
+    R, (z0, z1) = c.radius, (g.body.lo[2], g.body.hi[2])
+    box = ((-R, -R, z0), (R, R, z1))
+    if max(abs(a - b) for a, b in zip(g.body.lo + g.body.hi, box[0] + box[1])) > 1e-12:
+        raise ValueError(f"body: a cylinder of radius {R} m must have body lo = {box[0]}, hi = {box[1]} (its bounding box)")
+    half = [0.5 * e.width / R for e in c.electrodes]
+    for n, e in enumerate(c.electrodes):
+        if e.z[0] < z0 - 1e-12 or e.z[1] > z1 + 1e-12:
+            raise ValueError(f"cylinder.electrodes[{n}].z = {e.z} lies off the body's z range ({z0}, {z1})")
+        if 2 * half[n] >= _math.pi:
+            raise ValueError(f"cylinder.electrodes[{n}].width = {e.width} m: an electrode spans less than half the circle")
+        for m in range(n):
+            o = c.electrodes[m]
+            gap = abs((e.angle_deg - o.angle_deg + 180.0) % 360.0 - 180.0) * _math.pi / 180
+            if _overlap(o.z, e.z) and gap < half[n] + half[m] - 1e-12:
+                raise ValueError(f"cylinder.electrodes[{n}] overlaps cylinder.electrodes[{m}]")
 
 
 # -------------------------------------------------------------------- materials
@@ -358,6 +411,9 @@ class Scene(Frozen):
         if from_file and self.electrodes:
             raise ValueError("electrodes: a body from a mesh file takes its electrodes from the file's "
                              "electrode_<n> groups; set electrodes = []")
+        n_round = None if self.geometry.cylinder is None else len(self.geometry.cylinder.electrodes)
+        if n_round is not None and self.electrodes:
+            raise ValueError("electrodes: a cylinder body's electrodes are geometry.cylinder.electrodes; set electrodes = []")
         lo, hi = self.geometry.body.lo, self.geometry.body.hi
         tol = 1e-12
         for n, (e, place) in enumerate(zip(self.electrodes, self.electrode_placements())):
@@ -372,7 +428,8 @@ class Scene(Frozen):
         seen: set[int] = set()
         for k, layer in enumerate(self.layers):
             for e in layer:
-                if not 1 <= e <= len(self.electrodes) and not (from_file and e >= 1):  # a file's: checked on reading it
+                n_have = len(self.electrodes) if n_round is None else n_round
+                if not 1 <= e <= n_have and not (from_file and e >= 1):  # a file's: checked on reading it
                     raise ValueError(f"layers[{k}] names electrode {e}, which does not exist")
                 if e in seen:
                     raise ValueError(f"layers[{k}]: electrode {e} is in more than one layer")

@@ -6,25 +6,29 @@ documented as such here and in the README.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from cfsgen.config import (
     SVK,
     ConfigError,
     Box,
+    Cylinder,
     Discretisation,
     Electrode,
     Geometry,
     Ogden,
+    RoundElectrode,
     Scene,
     merge_tables,
     read_toml,
     validate_scene,
 )
 
-__all__ = ["arm", "actuator", "builtin_scene", "load_scene", "BUILTIN"]
+__all__ = ["arm", "round_arm", "actuator", "builtin_scene", "load_scene", "BUILTIN"]
 
 mm = 1e-3
+ROUND_DEFAULT_LEVEL = 2  # the round arm's mechanics level (see round_arm)
 
 
 def arm() -> Scene:
@@ -53,6 +57,39 @@ def arm() -> Scene:
         # the plate moment 1.2 % off on twist_elongate and twist_bend.  See
         # cfsgen.solvers.mechanics.mesh.SOLID_LEVELS and BENCHMARKS.md, "Mechanics".
         discretisation=Discretisation(level=2),
+    )
+
+
+def round_arm() -> Scene:
+    """Round soft arm: a circular cylinder of the arm's length and cross-section area, 16 curved electrodes.
+
+    OUR choice (the paper has no round arm; docs/scenes.md): radius 100 / sqrt(pi) mm (the
+    square arm's 100 x 100 mm^2), length 1000 mm, the arm's material, clamp and tip faces and
+    load families (the tip plate's centroid is again (0, 0, -1000) mm); the arm's 4 layers of 4
+    electrodes, each 30 mm wide (arc length) and 105 mm tall at the arm's layer heights,
+    centred at the azimuths of the arm's face order +x, +y, -x, -y (0, 90, 180, 270 deg).
+    """
+    radius = 100.0 * mm / math.sqrt(math.pi)
+    electrodes = []
+    for zc in (-125.0, -375.0, -625.0, -875.0):
+        z = ((zc - 52.5) * mm, (zc + 52.5) * mm)
+        for angle in (0.0, 90.0, 180.0, 270.0):
+            electrodes.append(RoundElectrode(angle_deg=angle, width=30.0 * mm, z=z))
+    return Scene(
+        name="round_arm",
+        geometry=Geometry(
+            body=Box(lo=(-radius, -radius, -1000 * mm), hi=(radius, radius, 0.0)),
+            clamp="z+",
+            tip="z-",
+            cylinder=Cylinder(radius=radius, electrodes=tuple(electrodes)),
+        ),
+        material=SVK(E=4.15e6, nu=0.022, density=1280.0, eps_r=3.0),
+        electrodes=(),
+        layers=tuple(tuple(range(4 * k + 1, 4 * k + 5)) for k in range(4)),
+        families=("bending", "twist_bend", "twist_elongate"),
+        # Mechanics level: our choice, the cheapest O-grid level within 0.5 % of the finest on the
+        # tip of the three paper examples (cfsgen.solvers.mechanics.roundmesh.ROUND_LEVELS; docs/scenes.md).
+        discretisation=Discretisation(level=ROUND_DEFAULT_LEVEL),
     )
 
 
@@ -138,11 +175,11 @@ def actuator() -> Scene:
     )
 
 
-BUILTIN = {"arm": arm, "actuator": actuator}
+BUILTIN = {"arm": arm, "actuator": actuator, "round_arm": round_arm}
 
 
 def builtin_scene(name: str) -> Scene:
-    """The built-in scene called ``name`` (``"arm"`` or ``"actuator"``)."""
+    """The built-in scene called ``name`` (``"arm"``, ``"actuator"`` or ``"round_arm"``)."""
     try:
         return BUILTIN[name]()
     except KeyError:

@@ -43,11 +43,23 @@ from cfsgen.solvers.mechanics.probes import DisplacementProbes
 from cfsgen.solvers.mechanics.records import FrameResult, record
 from cfsgen.solvers.mechanics.mesh import BodyMesh, body_mesh
 from cfsgen.solvers.mechanics.meshfile import scene_body_mesh
+from cfsgen.solvers.mechanics.roundmesh import round_body_mesh
 from cfsgen.solvers.mechanics.newton import Evaluation, NewtonResult, TangentStore, newton, quasi_newton
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Mechanics"]
+__all__ = ["Mechanics", "scene_mesh"]
+
+
+def scene_mesh(scene: Scene, disc: Discretisation | None = None) -> BodyMesh:
+    """The body mesh the mechanics of ``scene`` runs on: a structured box mesh at the level (trilinear
+    cells), the O-grid of a cylinder at the level (curved cells, :mod:`.roundmesh`), or the scene's mesh
+    file (read and checked; the level is not used)."""
+    if scene.geometry.mesh is not None:
+        return scene_body_mesh(scene)
+    if scene.geometry.cylinder is not None:
+        return round_body_mesh(scene, disc)
+    return body_mesh(scene, disc)
 
 
 class Mechanics:
@@ -94,8 +106,7 @@ class Mechanics:
         # (:meth:`factorizer_for`).
         self.factorize = factorize or default_factorizer(symmetric=True)
         self._general = None if factorize else default_factorizer(symmetric=False)
-        # a structured box mesh at the level, or the scene's mesh file (read and checked; the level is not used)
-        self.body: BodyMesh = body_mesh(scene, self.disc) if scene.geometry.mesh is None else scene_body_mesh(scene)
+        self.body: BodyMesh = scene_mesh(scene, self.disc)
         q = self.disc.quadrature_order
         # the whole law, for point evaluations; cell forces go through self.solid
         self.law, self.law_numpy, self.params = material_law(scene.material)
