@@ -236,3 +236,36 @@ def test_arm_from_a_file_gives_the_builtin_arms_readouts(tmp_path):
     assert np.abs(cA).max() > 0.09  # the body bent: c up to about 0.1
     assert np.max(np.abs(cB - cA)) < 0.004 * np.abs(cA).max()
     assert np.max(np.abs((B[1:] - B[0]) - (A[1:] - A[0]))) < 0.9e-15  # F
+
+
+# ------------------------------------------------------------------ the commands
+def test_commands_compute_readouts_on_a_file_body_at_a_surface_level_only(tmp_path):
+    """cfs-gen and cfs-sim refuse an air-grid level on a body from a file before any work (exit 2,
+    naming the field); cfs-sim at 'surface' writes the episode's readouts."""
+    import xarray as xr
+    from typer.testing import CliRunner
+
+    from cfsgen.cli import sim_app
+    from cfsgen.gen_cli import gen_app
+
+    write_mesh_file(body_mesh(arm_at(0), align_electrodes=True), tmp_path / "arm0.msh", "mm")
+    cfg = tmp_path / "arm0.toml"
+    cfg.write_text('base = "arm"\nname = "arm0"\nelectrodes = []\n[geometry.mesh]\npath = "arm0.msh"\nunit = "mm"\n'
+                   '[discretisation]\nrest_anchor = "none"\n')  # the solver's own rest readouts (one rest solve)
+    runner = CliRunner()
+    out = tmp_path / "gen"
+    res = runner.invoke(gen_app, ["--config", str(cfg), "--episodes", "1", "--frames", "1", "--es-level", "h20",
+                                  "--out", str(out), "--quiet"])
+    assert res.exit_code == 2 and "discretisation.electrostatics_level: 'h20' is an air-grid level" in res.output
+    assert not (out / "arm0").exists()
+    nc = tmp_path / "arm0.nc"
+    res = runner.invoke(sim_app, ["arm0", "bending", "--config", str(cfg), "--frames", "1", "--es-level", "h20",
+                                  "--out", str(nc), "-q"])
+    assert res.exit_code == 2 and "--es-level surface" in res.output and not nc.exists()
+    res = runner.invoke(sim_app, ["arm0", "bending", "--config", str(cfg), "--frames", "1", "--es-level", "surface",
+                                  "--set", "vx=-24.5", "--set", "vy=-158.1", "--out", str(nc), "-q", "--threads", "1"])
+    assert res.exit_code == 0, res.output
+    with xr.open_dataset(nc) as ds:
+        C, C_rest = ds["capacitance"].values, ds["capacitance_rest"].values
+    assert C.shape[-1] == 24 and np.all(np.isfinite(C)) and np.all(C > 0)
+    assert np.abs(C[-1] / C_rest - 1).max() > 0.02  # the paper's frame-40 load moved the readouts
