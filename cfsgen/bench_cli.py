@@ -271,11 +271,14 @@ def bench_airmap(
     airmap.bench(names, scene, json)
 
 
-def bench_anchors() -> None:
+def bench_anchors(
+    reuse: bool = typer.Option(False, "--reuse", help="Keep the shipped entries whose names are unchanged "
+                               "(a name holds every setting its value depends on)."),
+) -> None:
     """Recompute the shipped rest readouts of every shipped case (no cache) and write cfsgen/anchors.json."""
     from cfsgen.pipeline import anchors
 
-    anchors.regenerate()
+    anchors.regenerate(reuse=reuse)
 
 
 def bench_es_grid(

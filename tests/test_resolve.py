@@ -30,9 +30,13 @@ def test_set_dotted_keys_and_bad_items():
 
 
 def test_resolved_scene_carries_its_level_object():
+    from cfsgen.solvers.bem.surface import SurfaceSettings
+
     r = resolve_scene("arm")
     assert r.scene == arm() and config_hash(r.scene) == config_hash(arm())
-    assert isinstance(r.es_level, EsLevel) and r.es_level == resolve_level(arm(), "h20-sparse-coarsened")
+    assert isinstance(r.es_level, SurfaceSettings) and r.es_level == SurfaceSettings()  # the arm's default
+    r = resolve_scene("arm", es_level="h20-sparse-coarsened")
+    assert isinstance(r.es_level, EsLevel) and r.es_level == resolve_level(r.scene, "h20-sparse-coarsened")
     r = resolve_scene("actuator", level=1, es_level="h20-sparse")
     assert r.scene.discretisation.level == 1 and r.scene.discretisation.electrostatics_level == "h20-sparse"
     assert r.es_level == resolve_level(actuator(), "h20-sparse") and r.es_level.name == "h20-sparse"

@@ -2,8 +2,7 @@
 
 Each case either finishes and passes its conservation checks, or ends as a
 reported failure with a reason; no case may return a number silently wrong.
-Checks per converged frame (mechanics only: no case here solves capacitances,
-so neither the air map nor the Maxwell matrix is checked):
+Checks per converged frame of the mechanics:
 
 * equilibrium of reactions: clamp reaction + applied tip force (dead force or
   plate force) = 0, relative to the largest force in play (the plate's
@@ -13,7 +12,14 @@ so neither the air map nor the Maxwell matrix is checked):
   chamber's largest face;
 * gas law for inflation: |p_abs V - p_atm (V0 + Q t)| / (p_atm V);
 * admissibility: min det F > 0;
-* scaling cases (E_1kPa, E_1GPa): last tip displacement equal to the unscaled reference's.
+* scaling cases (E_1kPa, E_1GPa): last tip displacement equal to the unscaled reference's;
+* readouts (the arm's cases, ``electrostatics=True``): every converged frame gets
+  them from the surface boundary elements (level ``surface``), or fails with the
+  solver's reason (a deformed surface that touches itself); a Maxwell matrix
+  must be finite, with positive diagonal, negative off-diagonal entries and
+  positive row sums (some flux of every conductor reaches infinity), and
+  nearly symmetric (:data:`ASYMMETRY_TOL`).  The air grid is not asked: its map
+  of a box ends such episodes (BENCHMARKS.md, "Air map").
 
 A check that cannot be evaluated fails: a NaN (a missing reaction, pressure
 or volume) is a failed check, never a skipped one.  The gas law applies to
@@ -125,6 +131,14 @@ class CaseResult:
     # where the case has no plate), pressure, chamber_volume (None without a chamber)
     frames: list[dict] = field(default_factory=list)
     rest_chamber_volume: float | None = None  # m^3, the solver's
+    # readouts: frames that got them / were asked, the first failure's reason, the worst Maxwell check
+    es_frames: int | None = None
+    es_asked: int | None = None
+    es_reason: str = ""
+    es_kind: str = ""  # the solver's failure tag ("self_contact", "degenerate_panel"), or "maxwell"
+    es_asymmetry: float | None = None
+    es_pass: bool | None = None
+    es_time_s: float = 0.0
 
 
 def _vec(v) -> list[float] | None:
@@ -185,9 +199,45 @@ GAS_LAW_TOL = 1e-12
 # target, reported (the measured errors: BENCHMARKS.md, "Stress")
 LOCKING_TOL = 0.02
 SCALING_TOL = 1e-6
+# largest |K_ij - K_ji| / |K_ij| of the readouts: a measure of the collocation's discretisation error,
+# measured 1.8e-4 to 5.5e-4 over every frame of every arm case at the level `surface` (BENCHMARKS.md,
+# "Stress"); the bound is ten times that: a frame far from symmetric is one the solver did not resolve
+ASYMMETRY_TOL = 5e-3
 
 
-def run_case(case: StressCase, short: bool = False) -> CaseResult:
+def maxwell_ok(K: np.ndarray) -> bool:
+    """A Maxwell capacitance matrix of conductors in open space: finite, K_ii > 0, K_ij < 0, rows sum > 0."""
+    off = ~np.eye(len(K), dtype=bool)
+    return bool(np.all(np.isfinite(K)) and np.all(np.diag(K) > 0) and np.all(K[off] < 0) and np.all(K.sum(axis=1) > 0))
+
+
+def _readouts(res: "CaseResult", mech: Mechanics, loaded: list[FrameResult]) -> None:
+    """Surface readouts of every converged frame of ``loaded``, checked (the module notes)."""
+    from cfsgen.solvers.bem.surface import SurfaceGeometryError, SurfaceSolver
+    from cfsgen.solvers.bem.surface_levels import surface_settings
+
+    t0 = time.perf_counter()
+    solver = SurfaceSolver(mech.scene, mech, surface_settings("surface"))
+    res.es_asked, res.es_frames, res.es_asymmetry, ok = len(loaded), 0, 0.0, True
+    for rec in loaded:
+        try:
+            r = solver.solve(rec.u)
+        except SurfaceGeometryError as err:
+            res.es_reason, res.es_kind = f"frame {rec.frame}: {err}", err.reason
+            break
+        good = maxwell_ok(r.K) and r.asymmetry <= ASYMMETRY_TOL
+        res.es_asymmetry = max(res.es_asymmetry, float(r.asymmetry))
+        if not good:
+            res.es_reason, res.es_kind = f"frame {rec.frame}: Maxwell matrix check failed (asymmetry {r.asymmetry:.2g})", "maxwell"
+            ok = False
+            break
+        res.es_frames += 1
+    res.es_pass = ok and res.es_frames == res.es_asked
+    res.es_time_s = time.perf_counter() - t0
+
+
+def run_case(case: StressCase, short: bool = False, electrostatics: bool = True) -> CaseResult:
+    """One case; ``electrostatics``: also the readouts of every converged frame (the arm's cases)."""
     n = case.short_frames if short else case.family.frames
     res = CaseResult(case.name, case.what, n)
     t0 = time.perf_counter()
@@ -195,6 +245,8 @@ def run_case(case: StressCase, short: bool = False) -> CaseResult:
     recs = list(mech.episode(case.family, frames=n))
     res.time_s = time.perf_counter() - t0
     loaded = [r for r in recs[1:] if r.converged]
+    if electrostatics and loaded and mech.scene.geometry.chamber is None:
+        _readouts(res, mech, loaded)
     res.frames_converged = len(loaded)
     res.converged = len(loaded) == n
     res.reason = "" if res.converged else recs[-1].reason
@@ -235,6 +287,8 @@ def run_case(case: StressCase, short: bool = False) -> CaseResult:
             else:
                 ok = False
     res.checks_pass = bool(ok)
+    if res.es_pass is False and res.es_kind != "self_contact":
+        res.checks_pass = False  # readouts missing for a reason other than a surface touching itself
     if case.expect == "fail":
         res.outcome = "failed cleanly (expected)" if not res.converged and res.reason else "DID NOT FAIL"
     elif res.converged:
@@ -247,27 +301,30 @@ def run_case(case: StressCase, short: bool = False) -> CaseResult:
     return res
 
 
-def run(short: bool = False, names: list[str] | None = None) -> dict:
-    rows = [run_case(c, short) for c in CASES if names is None or c.name in names]
+def run(short: bool = False, names: list[str] | None = None, electrostatics: bool = True) -> dict:
+    rows = [run_case(c, short, electrostatics) for c in CASES if names is None or c.name in names]
     return {
         "benchmark": "stress",
         "short": short,
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
-        "tolerances": {"equilibrium": EQUILIBRIUM_TOL, "gas_law": GAS_LAW_TOL, "locking": LOCKING_TOL, "scaling": SCALING_TOL},
+        "tolerances": {"equilibrium": EQUILIBRIUM_TOL, "gas_law": GAS_LAW_TOL, "locking": LOCKING_TOL, "scaling": SCALING_TOL,
+                       "asymmetry": ASYMMETRY_TOL},
         "rows": [r.__dict__ for r in rows],
     }
 
 
 def format_table(res: dict) -> str:
-    head = "| case | frames ok/asked | outcome | Newton total/max | sub-stepped frames | min J | equilibrium | gas law | vs reference | time (s) | reason |"
-    out = [head, "|" + "---|" * 11]
+    head = ("| case | frames ok/asked | outcome | Newton total/max | sub-stepped frames | min J | equilibrium | gas law | "
+            "vs reference | readouts ok/asked | asymmetry | time (s) | readouts (s) | reason |")
+    out = [head, "|" + "---|" * 14]
     # "-": not applicable; "NaN": could not be evaluated (and so failed)
     f = lambda v: "-" if v is None else "NaN" if isinstance(v, float) and np.isnan(v) else f"{v:.1e}"
     for r in res["rows"]:
         out.append(
             f"| {r['name']} | {r['frames_converged']}/{r['frames_requested']} | {r['outcome']} | {r['newton_total']}/{r['newton_max']} | "
             f"{r['substep_frames']} | {r['min_J']:.3f} | {f(r['equilibrium_rel'])} | {f(r['gas_law_rel'])} | {f(r['reference_rel'])} | "
-            f"{r['time_s']:.1f} | {r['reason'][:60]} |"
+            f"{'-' if r['es_asked'] is None else str(r['es_frames']) + '/' + str(r['es_asked'])} | {f(r['es_asymmetry'])} | "
+            f"{r['time_s']:.1f} | {r['es_time_s']:.1f} | {(r['reason'] or r['es_reason'])[:60]} |"
         )
     return "\n".join(out)
 

@@ -347,12 +347,16 @@ class Discretisation(Frozen):
         description="integrate the volumetric energy bulk/2 (J-1)^2 of split laws at 2x2x2 Gauss "
         "(the rest at quadrature_order): removes volumetric locking of nearly incompressible laws",
     )
-    # Our choice, measured (cfs-bench reference; BENCHMARKS.md): the FEM's rest readouts read
-    # high at the affordable levels (first-order convergence), the boundary element one does not.
-    rest_anchor: Literal["bem", "none"] = Field(
+    # Our choice, measured (cfs-bench reference, cfs-bench surface; BENCHMARKS.md): at rest both
+    # solvers converge at first order at the levels a frame can afford (the air grid 2-13 % high,
+    # the surface level 0.6-1.0 % low), their relative changes much faster.  The arm sets
+    # "extrapolated" (its surface default), the actuator keeps "bem" (its air-grid default).
+    rest_anchor: Literal["bem", "extrapolated", "none"] = Field(
         "bem",
-        description="absolute readouts: 'bem' reports C = C_rest(BEM, open space) * C_h / C_h,rest, the "
-        "FEM's relative change on the boundary element rest value; 'none' reports the FEM's C_h",
+        description="absolute readouts C = C_rest,anchor * C_h / C_h,rest (the solver's relative change on an "
+        "open-space rest value): 'bem' the flat-panel boundary elements' rest value, 'extrapolated' the "
+        "surface boundary elements' own rest readouts extrapolated to zero panel size from three "
+        "refinements; 'none' reports the solver's own C_h",
     )
 
     @field_validator("electrostatics_level")

@@ -61,7 +61,7 @@ __all__ = [
 
 #: Variables that describe the scene, not an episode: stored once, and all
 #: episodes must agree on them.
-SHARED_VARIABLES: tuple[str, ...] = ("capacitance_rest", "capacitance_rest_fem")
+SHARED_VARIABLES: tuple[str, ...] = ("capacitance_rest", "capacitance_rest_fem", "capacitance_rest_own")
 #: Relative tolerance of the agreement of shared variables across episodes
 #: (they come from the same computation, so in practice they agree exactly).
 SHARED_RTOL = 1e-10

@@ -6,16 +6,22 @@ can make them, chosen by the scene's ``discretisation.electrostatics_level``:
 
 * the surface boundary elements (``surface``, ``surface-x2``, ``surface-x4``:
   :mod:`cfsgen.solvers.bem.surface`): panels on the mechanics' own boundary
-  faces, open space exact by construction; the absolute readouts are the
-  solver's own, no anchor;
+  faces, open space exact by construction (the arm's default);
 * the finite elements on an air grid around a box (the ``h...`` presets:
-  :mod:`cfsgen.solvers.electrostatics`).  Their absolute readouts are
-  anchored to the open-space rest value of the flat-panel boundary element
-  solver unless ``discretisation.rest_anchor`` is ``"none"``: C = C_rest,BEM
-  (1 + c).  The FEM's own rest values read 2-13 % high at the levels an
-  episode can afford (first-order convergence in the cell size), its
-  relative changes c are accurate to a fraction of their range
-  (``cfs-bench reference``, ``cfs-bench accuracy``).
+  :mod:`cfsgen.solvers.electrostatics`).
+
+Where the absolute readouts' rest value comes from is
+``discretisation.rest_anchor``, for either solver: C = C_rest,anchor (1 + c),
+with c the solver's own.  ``"extrapolated"`` (the arm's default): the surface
+solver's own rest readouts at three refinements (``surface``, ``surface-x2``,
+``surface-x4``) extrapolated to zero panel size with the order each readout
+shows (:func:`extrapolated_rest`); ``"bem"``: the flat-panel boundary element
+solver's open-space value (the actuator's default); ``"none"``: the solver's
+own rest value at its level.  Both solvers converge at first order at rest
+(the air grid's own values read 2-13 % high at the levels an episode can
+afford, the surface level ``surface`` about 0.6-1.0 % low), while their
+relative changes c are accurate to a fraction of their range
+(``cfs-bench reference``, ``cfs-bench surface``, ``cfs-bench accuracy``).
 """
 
 from __future__ import annotations
@@ -25,16 +31,47 @@ import numpy as np
 from cfsgen.config import Scene, config_hash
 from cfsgen.solvers.mechanics import FrameResult, Mechanics
 
-__all__ = ["FrameCapacitance", "readout_coords", "surface_rest"]
+__all__ = ["FrameCapacitance", "extrapolated_rest", "extrapolated_rest_path", "readout_coords", "surface_rest", "surface_rest_path", "ORDER_RANGE"]
+
+
+def surface_rest_path(scene: Scene, settings):
+    """The cache file of ``scene``'s surface rest readouts at ``settings`` (a SurfaceSettings)."""
+    from cfsgen.io import cache_dir
+    from cfsgen.solvers.bem.surface_levels import settings_key
+
+    return cache_dir() / f"crest-{scene.name}-{config_hash(scene)}-{settings_key(settings).replace(':', '-')}.h5"
+
+
+def rest_surface_digest(scene: Scene) -> str:
+    """A digest of what the surface rest readouts depend on: the body, its electrodes and layers, the
+    permittivity and the mechanics mesh whose faces the panels refine (not the material's stiffness,
+    the loads or the electrostatics level), so that scenes differing only in those share one value."""
+    import hashlib
+    import json
+
+    d = scene.discretisation
+    blob = {"geometry": scene.geometry.model_dump(mode="json"), "electrodes": [e.model_dump(mode="json") for e in scene.electrodes],
+            "layers": scene.layers, "eps_r": scene.material.eps_r,
+            "mesh": [d.level, d.cells_xy, d.cells_z, d.corner_grading]}
+    return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def extrapolated_rest_path(scene: Scene):
+    """The cache file of ``scene``'s extrapolated surface rest readouts (:func:`extrapolated_rest`)."""
+    from cfsgen.io import cache_dir
+    from cfsgen.solvers.bem.surface import SurfaceSettings
+    from cfsgen.solvers.bem.surface_levels import settings_key
+
+    key = settings_key(SurfaceSettings()).replace(":", "-")
+    return cache_dir() / f"crest-extrapolated-{rest_surface_digest(scene)}-{key}.h5"  # no name: any scene with this body
 
 
 def surface_rest(scene: Scene, solver, settings) -> np.ndarray:
     """C_rest (F) of every readout by the surface solver ``solver`` (of ``scene`` with ``settings``), cached on disk."""
-    from cfsgen.io import cache_dir, cached_array
+    from cfsgen.io import cached_array
     from cfsgen.solvers.bem.surface_levels import settings_key
 
-    key = settings_key(settings).replace(":", "-")
-    path = cache_dir() / f"crest-{scene.name}-{config_hash(scene)}-{key}.h5"
+    path = surface_rest_path(scene, settings)
 
     def compute():
         res = solver.solve(None)
@@ -42,6 +79,53 @@ def surface_rest(scene: Scene, solver, settings) -> np.ndarray:
                                      "settings": settings_key(settings), "panels": int(res.panels)}
 
     return cached_array(path, compute)
+
+
+#: observed orders an extrapolation accepts (the arm at rest: 1.0-1.9); outside, the finest value is used
+ORDER_RANGE = (0.5, 3.0)
+
+
+def extrapolated_rest(scene: Scene, mech: Mechanics, use_cache: bool = True) -> tuple[np.ndarray, dict]:
+    """The surface solver's open-space C_rest (F) of every readout, extrapolated to zero panel size.
+
+    Three solves at refinements 0, 1, 2 of the default panels (every panel size halved each
+    time; ``surface``, ``surface-x2``, ``surface-x4``), and per readout the order the three show,
+    ``p = log2((C1 - C0) / (C2 - C1))``: checked, not assumed.  Within :data:`ORDER_RANGE` the
+    value is ``C2 + (C2 - C1) / (2^p - 1)``, else (a sequence not yet in its asymptotic range)
+    the finest value C2, logged.  Cached on disk by the scene, the solver's version and the
+    panels; returns the values and a record (orders, the three sequences, which readouts fell
+    back) for the dataset.  The key is :func:`rest_surface_digest`: the refinements' solves
+    cost tens of seconds (10,688 panels on the arm), once per body, electrodes and mesh.
+    """
+    import json
+    import logging
+
+    from cfsgen.io import cached_array
+    from cfsgen.solvers.bem.surface import SurfaceSettings, SurfaceSolver
+    from cfsgen.solvers.bem.surface_levels import settings_key
+
+    base = SurfaceSettings()
+    path = extrapolated_rest_path(scene)
+    record = {}
+
+    def compute():
+        C = np.array([SurfaceSolver(scene, mech, base.refined(k)).solve(None).C for k in range(3)])
+        d1, d2 = C[1] - C[0], C[2] - C[1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p = np.log2(d1 / d2)
+        ok = np.isfinite(p) & (p >= ORDER_RANGE[0]) & (p <= ORDER_RANGE[1])
+        ext = np.where(ok, C[2] + d2 / np.where(ok, 2.0 ** p - 1.0, 1.0), C[2])
+        if not ok.all():
+            logging.getLogger(__name__).warning(
+                "rest extrapolation: %d readout(s) outside the order range %s; their finest value is used",
+                int((~ok).sum()), ORDER_RANGE)
+        attrs = {"scene": scene.name, "surface_digest": rest_surface_digest(scene), "settings": settings_key(base),
+                 "orders": json.dumps(np.where(np.isfinite(p), p, -1.0).round(3).tolist()),
+                 "fell_back": int((~ok).sum())}
+        record.update(attrs)
+        return ext, {"sequence": C}, attrs
+
+    return cached_array(path, compute, use_cache), record
 
 
 class FrameCapacitance:
@@ -68,10 +152,6 @@ class FrameCapacitance:
             self.settings = level_key(self.es_level)
             self.solver = get_solver(scene, self.es_level)
             self.C_rest = rest_capacitances(scene, self.es_level)
-            if scene.discretisation.rest_anchor == "bem":
-                from cfsgen.solvers.bem.api import open_space_rest
-
-                self.C_open = open_space_rest(scene)
         else:
             from cfsgen.solvers.bem.surface import SurfaceSolver
             from cfsgen.solvers.bem.surface_levels import settings_key
@@ -80,11 +160,18 @@ class FrameCapacitance:
             self.settings = settings_key(self.es_level)
             self.solver = SurfaceSolver(scene, mech, self.es_level)
             self.C_rest = surface_rest(scene, self.solver, self.es_level)
+        anchor = scene.discretisation.rest_anchor
+        if anchor == "bem":
+            from cfsgen.solvers.bem.api import open_space_rest
+
+            self.C_open = open_space_rest(scene)
+        elif anchor == "extrapolated":
+            self.C_open, _ = extrapolated_rest(scene, mech)
         self._last = None
 
     def anchored(self, C: np.ndarray) -> np.ndarray:
-        """Absolute readouts (same units as ``C``, F) of readouts ``C`` (..., readout): the solver's own,
-        or for the air grid with ``rest_anchor="bem"`` the open-space rest value times C / C_rest."""
+        """Absolute readouts (same units as ``C``, F) of readouts ``C`` (..., readout): the solver's own
+        (``rest_anchor="none"``), else the anchor's rest value times C / C_rest (module notes)."""
         if self.C_open is None:
             return C
         return self.C_open * (C / self.C_rest)

@@ -173,27 +173,26 @@ def with_capacitances(ds: xr.Dataset, scene: Scene, cap: FrameCapacitance, caps:
     ds = ds.assign_coords({"readout": ("readout", np.arange(C.shape[1]), {"units": "1", "long_name": "readout (electrode pair) index"})}
                           | readout_coords(scene))
     times = np.array([c.timings.get("total", np.nan) for c in caps])
+    anchor = scene.discretisation.rest_anchor
+    own = ("boundary elements on the deformed body's surface, this level" if cap.kind == "surface"
+           else "finite elements, this discretisation")
+    how_rest = {"bem": "open space, flat-panel boundary elements (extrapolated in the smallest panel)",
+                "extrapolated": "open space, the surface boundary elements extrapolated to zero panel size",
+                "none": own}[anchor]
+    how = how_rest if anchor == "none" else f"rest value ({how_rest}) times this solver's C / C_rest"
+    ds["capacitance"] = (("frame", "readout"), C, {"units": "pF", "long_name": f"mutual capacitance C_ij: {how}"})
+    ds["capacitance_rest"] = ("readout", C0, {"units": "pF", "long_name": f"C_ij at rest: {how_rest}"})
+    ds["calibrated"] = (("frame", "readout"), calibrated, {"units": "1", "long_name": "(C - C_rest) / C_rest (paper Eq. 5), rest state of the same discretisation"})
+    ds["electrostatics_time"] = ("frame", times, {"units": "s", "long_name": "wall time of the electrostatics solve"})
+    ds.attrs["rest_anchor"] = anchor
     if cap.kind == "surface":
-        how = how_rest = "open space, boundary elements on the deformed body's surface"
-        ds["capacitance"] = (("frame", "readout"), C, {"units": "pF", "long_name": f"mutual capacitance C_ij: {how}"})
-        ds["capacitance_rest"] = ("readout", C0, {"units": "pF", "long_name": f"C_ij at rest: {how_rest}"})
-        ds["calibrated"] = (("frame", "readout"), calibrated, {"units": "1", "long_name": "(C - C_rest) / C_rest (paper Eq. 5), rest state of the same discretisation"})
-        ds["electrostatics_time"] = ("frame", times, {"units": "s", "long_name": "wall time of the electrostatics solve"})
+        if anchor != "none":
+            ds["capacitance_rest_own"] = ("readout", C0_h, {"units": "pF", "long_name": f"C_ij at rest: {own}"})
         ds["capacitance_asymmetry"] = ("frame", np.array([c.asymmetry for c in caps]), {"units": "1", "long_name": "largest |K_ij - K_ji| / |K_ij| over the readouts (collocation: a measure of the discretisation error)"})
-        ds.attrs["rest_anchor"] = "none"
+        ds["electrostatics_corrections"] = ("frame", np.array([c.iterations for c in caps]), {"units": "1", "long_name": "corrections with the episode's kept factorisation (0: a fresh LU)"})
         ds.attrs["electrostatics_dofs"] = int(caps[0].panels) if caps else 0
     else:
-        anchor = scene.discretisation.rest_anchor
-        if anchor == "bem":
-            how, how_rest = "open-space rest value (boundary elements) times the FEM's C_h / C_h,rest", "open space, boundary elements"
-        else:
-            how, how_rest = "finite elements, this discretisation", "finite elements, this discretisation"
-        ds["capacitance"] = (("frame", "readout"), C, {"units": "pF", "long_name": f"mutual capacitance C_ij: {how}"})
-        ds["capacitance_rest"] = ("readout", C0, {"units": "pF", "long_name": f"C_ij at rest: {how_rest}"})
-        ds["capacitance_rest_fem"] = ("readout", C0_h, {"units": "pF", "long_name": "C_ij at rest, finite elements, this discretisation"})
-        ds["calibrated"] = (("frame", "readout"), calibrated, {"units": "1", "long_name": "(C - C_rest) / C_rest (paper Eq. 5), FEM rest state of the same discretisation"})
-        ds.attrs["rest_anchor"] = anchor
-        ds["electrostatics_time"] = ("frame", times, {"units": "s", "long_name": "wall time of the electrostatics solve"})
+        ds["capacitance_rest_fem"] = ("readout", C0_h, {"units": "pF", "long_name": f"C_ij at rest: {own}"})
         ds["min_jacobian_air"] = ("frame", np.array([c.min_j_air for c in caps]), {"units": "1", "long_name": "smallest det F of the air map"})
         ds["air_map_variant"] = ("frame", np.array([c.air_map_variant for c in caps]), {"units": "1", "long_name": "air map used: 0 the level's, k > 0 its k-th fallback margins; n + k (n = 1 + fallbacks): map k on the level's grid without far-shell coarsening"})
         ds.attrs["electrostatics_dofs"] = int(caps[0].dofs) if caps else 0

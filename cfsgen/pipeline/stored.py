@@ -118,5 +118,6 @@ def readouts_from_stored(stored: xr.Dataset, scene: Scene, load) -> xr.Dataset:
 
 
 #: the variables an episode's electrostatics adds (replaced by :func:`readouts_from_stored`)
-_READOUT_VARIABLES = ("capacitance", "capacitance_rest", "capacitance_rest_fem", "calibrated", "electrostatics_time",
-                      "capacitance_asymmetry", "min_jacobian_air", "air_map_variant")
+_READOUT_VARIABLES = ("capacitance", "capacitance_rest", "capacitance_rest_fem", "capacitance_rest_own", "calibrated",
+                      "electrostatics_time", "capacitance_asymmetry", "electrostatics_corrections", "min_jacobian_air",
+                      "air_map_variant")

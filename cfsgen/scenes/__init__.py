@@ -56,7 +56,11 @@ def arm() -> Scene:
         # readouts); level 1 (2 x 2 x 10, the former default) reads
         # the plate moment 1.2 % off on twist_elongate and twist_bend.  See
         # cfsgen.solvers.mechanics.mesh.SOLID_LEVELS and BENCHMARKS.md, "Mechanics".
-        discretisation=Discretisation(level=2),
+        # Electrostatics: the surface boundary elements (our choice, measured: BENCHMARKS.md,
+        # "Surface boundary elements"): calibrated readouts within 0.2 % of the largest |c| of the
+        # converged solution at the air grid's time per frame, where the air grid's default was
+        # 2.8 % off; the rest value extrapolated from three refinements of the same solver.
+        discretisation=Discretisation(level=2, electrostatics_level="surface", rest_anchor="extrapolated"),
     )
 
 

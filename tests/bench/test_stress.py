@@ -92,6 +92,11 @@ def _check_physics(case: stress.StressCase, r: stress.CaseResult) -> None:
         assert all(f["pressure"] is None and f["chamber_volume"] is None for f in r.frames)
 
 
+# the arm's cases beyond what the air grid's map of a box carries (tip forces past the sampled range,
+# twists to 180 deg, with elongation): the test suite asks their readouts too (the benchmark asks every case's)
+READOUT_CASES = ("load_3x", "twist_180", "twist_180_elongate")
+
+
 @pytest.mark.parametrize("case", stress.CASES, ids=lambda c: c.name)
 def test_stress_case_passes_checks_or_fails_cleanly(case):
     """A converged case must satisfy equilibrium and, with a chamber, the gas law
@@ -103,7 +108,11 @@ def test_stress_case_passes_checks_or_fails_cleanly(case):
     that is expected to converge was measured to converge (BENCHMARKS,
     "Stress"), so here a failure of one of them is a regression, and the
     test says so with its reason."""
-    r = stress.run_case(case, short=True)
+    r = stress.run_case(case, short=True, electrostatics=case.name in READOUT_CASES)
+    if case.name in READOUT_CASES:
+        # every frame the mechanics converges gets its readouts, with a sound Maxwell matrix
+        assert r.es_pass and r.es_frames == r.es_asked == r.frames_converged, (r.es_reason, r)
+        assert r.es_asymmetry is not None and r.es_asymmetry <= stress.ASYMMETRY_TOL
     if case.expect == "fail":
         assert not r.converged and r.reason, r
         return
@@ -142,3 +151,13 @@ def test_a_nan_fails_the_checks(monkeypatch, case_name, attribute):
     assert not r.checks_pass and "CHECK FAILED" in r.outcome, r
     with pytest.raises(AssertionError):
         _check_physics(case, r)
+
+
+def test_maxwell_check_rejects_unphysical_matrices():
+    """stress.maxwell_ok accepts a conductor system's matrix and refuses each broken property."""
+    K = np.array([[2.0, -0.5, -0.3], [-0.5, 1.8, -0.4], [-0.3, -0.4, 1.5]])
+    assert stress.maxwell_ok(K)
+    for i, j, v in [(0, 0, -1.0), (0, 1, 0.1), (1, 1, np.nan), (2, 2, 0.6)]:
+        bad = K.copy()
+        bad[i, j] = v
+        assert not stress.maxwell_ok(bad), (i, j, v)

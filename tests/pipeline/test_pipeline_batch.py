@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 import xarray as xr
 
-from cfsgen.config import Discretisation
 from cfsgen.datasets.merge import read_merged, without_timings
 from cfsgen.datasets.shards import read_shard
 from cfsgen.pipeline.batch import BatchConfig, run_batch
@@ -25,7 +24,9 @@ EPISODES, FRAMES = 4, 2
 
 
 def arm0():
-    return builtin_scene("arm").model_copy(update={"discretisation": Discretisation(level=0)})
+    """The arm at mechanics level 0 with its other defaults: the scene ``cfs-gen --level 0`` resolves."""
+    sc = builtin_scene("arm")
+    return sc.model_copy(update={"discretisation": sc.discretisation.model_copy(update={"level": 0})})
 
 
 def config(out: Path, **kw) -> BatchConfig:
@@ -81,11 +82,11 @@ _FRESH = r"""
 import sys
 import numpy as np  # first, and no set-up of cfsgen's: as a user's own script
 from pathlib import Path
-from cfsgen.config import Discretisation
 from cfsgen.pipeline.batch import BatchConfig, run_batch
 from cfsgen.scenes import builtin_scene
 
-scene = builtin_scene("arm").model_copy(update={"discretisation": Discretisation(level=0)})
+arm = builtin_scene("arm")
+scene = arm.model_copy(update={"discretisation": arm.discretisation.model_copy(update={"level": 0})})
 cfg = BatchConfig(scene=scene, family="bending", episodes=int(sys.argv[2]), out=Path(sys.argv[1]), frames=int(sys.argv[3]),
                   capacitance=sys.argv[4] == "1")
 sys.exit(0 if run_batch(cfg, workers=1).ok else 1)

@@ -93,6 +93,6 @@ def test_cfs_gen_refuses_stored_mechanics_without_a_source_or_with_an_air_grid_l
     src = tmp_path / "src" / "arm" / "bending"
     src.mkdir(parents=True)
     (src / "manifest.json").write_text("{}")
-    res = CliRunner().invoke(gen_app, [*args, "--mechanics-from", str(tmp_path / "src")])
+    res = CliRunner().invoke(gen_app, [*args, "--es-level", "h20-sparse-coarsened", "--mechanics-from", str(tmp_path / "src")])
     assert res.exit_code == 2 and "air-grid level" in res.output
     assert not any((tmp_path / "out").rglob("*.nc"))
