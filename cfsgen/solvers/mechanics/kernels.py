@@ -13,12 +13,11 @@ a separate serial pass (no write races, no locks).
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from numba import njit
 
 from cfsgen.solvers.core import cellwise
+from cfsgen.solvers.core.blas import single_threaded_blas
 from cfsgen.solvers.core.tensor3 import cofactor, det
 
 __all__ = [
@@ -193,16 +192,8 @@ def run_element_forces(cells, args, n_cells, want_tangent):
     # The tangent's per-cell matrix product is a BLAS call from inside the cell threads: a threaded
     # BLAS would wake its own pool for every cell, on cores the cell threads already use (measured:
     # the arm's mechanics 10x slower at two threads than at one).  The cells are the parallelism.
-    with _blas_controller().limit(limits=1, user_api="blas"):
+    with single_threaded_blas():
         return cellwise.fill(cells, args, n_cells, outputs)
-
-
-@functools.cache
-def _blas_controller():
-    """threadpoolctl's view of the loaded BLAS libraries (made once: inspecting them costs milliseconds)."""
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController()
 
 
 def element_forces_numpy(u, conn, dNdX, w, law_numpy, params, want_tangent=True):

@@ -115,3 +115,33 @@ def test_kept_factorisation_gives_the_fresh_solution():
         steps.append(r.iterations)
         assert np.abs(r.K - fresh.K).max() <= 1e-9 * np.abs(fresh.K).max()
     assert kept.factorisations == 1 and steps[0] == 0 and all(0 < s <= ST.max_corrections for s in steps[1:])
+
+
+def test_the_same_bits_at_one_and_two_threads():
+    """An episode's surface readouts do not depend on the thread count (the same data from any process).
+
+    The assembly writes rows on threads (row by row the same arithmetic); the dense LU and the
+    corrections run with BLAS held at one thread (cfsgen.solvers.core.blas), since OpenBLAS splits
+    them by thread count: measured 5.3e-16 relative between one and two threads without that.
+    """
+    import numba
+    from threadpoolctl import threadpool_limits
+
+    from cfsgen.config import Bending, Discretisation
+    from cfsgen.scenes import arm
+    from cfsgen.solvers.bem.surface import SurfaceSolver
+    from cfsgen.solvers.mechanics import Mechanics
+
+    scene = arm().model_copy(update={"discretisation": Discretisation(level=0)})
+    mech = Mechanics(scene)
+    us = [r.u.copy() for r in mech.episode(Bending(vx=-0.6, vy=-4.0), frames=3) if r.frame > 0]
+    out, before = [], numba.get_num_threads()
+    try:
+        for n in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            with threadpool_limits(n):
+                numba.set_num_threads(n)
+                solver = SurfaceSolver(scene, mech)
+                out.append(np.array([solver.solve(u).K for u in us]))
+    finally:
+        numba.set_num_threads(before)
+    assert np.array_equal(out[0], out[1])

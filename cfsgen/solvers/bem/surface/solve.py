@@ -31,6 +31,7 @@ import scipy.linalg as sla
 from scipy.spatial import cKDTree
 
 from cfsgen.solvers.core import cellwise
+from cfsgen.solvers.core.blas import single_threaded_blas
 from cfsgen.solvers.bem.surface.geometry import SurfaceGeometryError
 from cfsgen.solvers.bem.surface.kernels import assemble_rows, near_trees, panel_points_rows, tree_size
 from cfsgen.solvers.bem.surface.panels import Panels, build_panels
@@ -330,18 +331,8 @@ class SurfaceSystem:
         cellwise.fill(assemble_rows, self.assembly_args(g, system=True), n, (A, D_on))
         return A, D_on
 
-    def solve(self, patch_nodes: np.ndarray | None = None, pairs=None, kept: KeptFactor | None = None) -> SurfaceResult:
-        """Maxwell matrix of the surface with deformed ``patch_nodes`` (None: the reference).
-
-        ``kept``: a factorisation to correct from (and to update); None: a fresh LU, kept nowhere.
-        """
-        t0 = time.perf_counter()
-        g = self._ref_geometry if patch_nodes is None else self.geometry(patch_nodes)
-        t1 = time.perf_counter()
-        A, D_on = self.assemble_system(g)
-        t2 = time.perf_counter()
-        p = self.panels
-        on = p.electrode >= 0
+    def _linear_solve(self, A: np.ndarray, kept: KeptFactor | None) -> tuple[np.ndarray, int]:
+        """Charges of every excitation and the corrections taken: from ``kept`` if it can, else a fresh LU."""
         c, steps = None, 0
         if kept is not None and kept.lu is not None:
             c, steps = _corrected(A, self.rhs, kept, self.settings.solve_rtol, self.settings.max_corrections)
@@ -354,7 +345,23 @@ class SurfaceSystem:
                 kept.factorisations += 1
         if kept is not None:
             kept.keep(c)
-        E = D_on @ c  # normal field at the electrode panels' points
+        return c, steps
+
+    def solve(self, patch_nodes: np.ndarray | None = None, pairs=None, kept: KeptFactor | None = None) -> SurfaceResult:
+        """Maxwell matrix of the surface with deformed ``patch_nodes`` (None: the reference).
+
+        ``kept``: a factorisation to correct from (and to update); None: a fresh LU, kept nowhere.
+        """
+        t0 = time.perf_counter()
+        g = self._ref_geometry if patch_nodes is None else self.geometry(patch_nodes)
+        t1 = time.perf_counter()
+        A, D_on = self.assemble_system(g)
+        t2 = time.perf_counter()
+        p = self.panels
+        on = p.electrode >= 0
+        with single_threaded_blas():  # the same bits at any thread count (core.blas)
+            c, steps = self._linear_solve(A, kept)
+            E = D_on @ c  # normal field at the electrode panels' points
         jj = np.flatnonzero(on)
         eb, ef = p.eps_behind[jj], p.eps_front[jj]
         aw = g["area_w"][jj]
