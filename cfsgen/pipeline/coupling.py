@@ -34,12 +34,25 @@ from cfsgen.solvers.mechanics import FrameResult, Mechanics
 __all__ = ["FrameCapacitance", "extrapolated_rest", "extrapolated_rest_path", "readout_coords", "surface_rest", "surface_rest_path", "ORDER_RANGE"]
 
 
+def _mesh_file_digest(scene: Scene) -> str:
+    """A digest of the body's mesh file's bytes ('' for a built-in body): a config names the file by its
+    path, and a file meshed again at the same path must not find the old one's rest values."""
+    import hashlib
+
+    mesh = getattr(scene.geometry, "mesh", None)
+    if mesh is None:
+        return ""
+    with open(mesh.path, "rb") as f:
+        return "-" + hashlib.sha256(f.read()).hexdigest()[:12]
+
+
 def surface_rest_path(scene: Scene, settings):
     """The cache file of ``scene``'s surface rest readouts at ``settings`` (a SurfaceSettings)."""
     from cfsgen.io import cache_dir
     from cfsgen.solvers.bem.surface_levels import settings_key
 
-    return cache_dir() / f"crest-{scene.name}-{config_hash(scene)}-{settings_key(settings).replace(':', '-')}.h5"
+    key = settings_key(settings).replace(":", "-")
+    return cache_dir() / f"crest-{scene.name}-{config_hash(scene)}{_mesh_file_digest(scene)}-{key}.h5"
 
 
 def rest_surface_digest(scene: Scene) -> str:
@@ -53,6 +66,8 @@ def rest_surface_digest(scene: Scene) -> str:
     blob = {"geometry": scene.geometry.model_dump(mode="json"), "electrodes": [e.model_dump(mode="json") for e in scene.electrodes],
             "layers": scene.layers, "eps_r": scene.material.eps_r,
             "mesh": [d.level, d.cells_xy, d.cells_z, d.corner_grading]}
+    if _mesh_file_digest(scene):  # only for file bodies: the built-ins' digests stay as shipped
+        blob["mesh_file"] = _mesh_file_digest(scene)
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:16]
 
 

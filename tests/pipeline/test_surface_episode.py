@@ -78,3 +78,23 @@ def test_the_arm_default_reports_its_readouts_on_the_extrapolated_rest():
     assert np.all(excess > 0.004) and np.all(excess < 0.012), excess
     np.testing.assert_allclose(ds.capacitance.values, rest * (1 + ds.calibrated.values), rtol=1e-12)
     assert ds.electrostatics_corrections.values[0] == 0 and ds.electrostatics_corrections.values[1] > 0
+
+
+def test_a_mesh_file_meshed_again_at_the_same_path_finds_no_old_rest_value(tmp_path):
+    """The rest caches name a file body by its bytes, not only its path: a body meshed again (here at
+    a finer level) at the same path gets new rest values; the same file keeps its names."""
+    from cfsgen.config import merge_tables, validate_scene
+    from cfsgen.pipeline.coupling import extrapolated_rest_path, surface_rest_path
+    from cfsgen.scenes import arm
+    from cfsgen.solvers.mechanics.mesh import body_mesh
+    from cfsgen.solvers.mechanics.meshfile import write_mesh_file
+    from tests.conftest import arm_at
+
+    path = tmp_path / "body.msh"
+    sc = validate_scene(merge_tables(arm().model_dump(mode="python"),
+                                     {"electrodes": [], "geometry": {"mesh": {"path": str(path), "unit": "mm"}}}))
+    names = []
+    for level in (0, 0, 3):  # (levels 0 and 1 give the same electrode-aligned mesh)
+        write_mesh_file(body_mesh(arm_at(level), align_electrodes=True), path, "mm")
+        names.append((surface_rest_path(sc, SurfaceSettings()).name, extrapolated_rest_path(sc).name))
+    assert names[0] == names[1] and names[2][0] != names[0][0] and names[2][1] != names[0][1], names
