@@ -28,7 +28,7 @@ from cfsgen.config import (
 __all__ = ["arm", "round_arm", "actuator", "builtin_scene", "load_scene", "BUILTIN"]
 
 mm = 1e-3
-ROUND_DEFAULT_LEVEL = 2  # the round arm's mechanics level (see round_arm)
+ROUND_DEFAULT_LEVEL = 1  # the round arm's mechanics level (see round_arm)
 
 
 def arm() -> Scene:
@@ -91,8 +91,10 @@ def round_arm() -> Scene:
         electrodes=(),
         layers=tuple(tuple(range(4 * k + 1, 4 * k + 5)) for k in range(4)),
         families=("bending", "twist_bend", "twist_elongate"),
-        # Mechanics level: our choice, the cheapest O-grid level within 0.5 % of the finest on the
-        # tip of the three paper examples (cfsgen.solvers.mechanics.roundmesh.ROUND_LEVELS; docs/scenes.md).
+        # Mechanics level 1 (3 cells per quarter circle, 1 radial, 21 along; 12,513 dofs), our choice:
+        # on the three paper examples every recorded output (tip, plate force and moment) within
+        # 0.06 % of level 3 (81,225 dofs); level 0 reads twist_elongate's plate moment 0.38 % off
+        # (cfsgen.solvers.mechanics.roundmesh.ROUND_LEVELS; docs/scenes.md, "Scene round_arm").
         discretisation=Discretisation(level=ROUND_DEFAULT_LEVEL),
     )
 

@@ -63,7 +63,8 @@ WALL_LEVELS: tuple[int, ...] = (1, 2, 3, 4, 6, 8)
 
 
 def mechanics_cells(scene: Scene, disc: Discretisation | None = None) -> dict[str, float]:
-    """Cell-size targets of the mechanics mesh for a discretisation level.
+    """Cell-size targets of the mechanics mesh for a discretisation level (a cylinder: its O-grid's
+    cells per quarter circle and from the core to the mantle, and the axial size target).
 
     Solid bodies (the arm): ``(cells_xy, cells_z)`` quadratic cells across
     the section and along the length from :data:`SOLID_LEVELS`; explicit
@@ -74,6 +75,11 @@ def mechanics_cells(scene: Scene, disc: Discretisation | None = None) -> dict[st
     """
     disc = disc or scene.discretisation
     size = scene.geometry.body.size
+    if scene.geometry.cylinder is not None:  # the O-grid's counts (cfsgen.solvers.mechanics.roundmesh)
+        from cfsgen.solvers.mechanics.roundmesh import round_cells
+
+        nq, nr, nz = round_cells(scene, disc)
+        return {"cells_quarter": float(nq), "cells_radial": float(nr), "h_z": size[2] / nz}
     if scene.geometry.chamber is None:
         nxy, nz = SOLID_LEVELS[disc.level]
         if disc.cells_xy is not None:
@@ -168,6 +174,10 @@ def body_mesh(scene: Scene, disc: Discretisation | None = None, align_electrodes
         exactly when aligned.
     """
     g = scene.geometry
+    if g.cylinder is not None:  # a cylinder's O-grid of curved cells, its electrodes always on facets
+        from cfsgen.solvers.mechanics.roundmesh import round_body_mesh
+
+        return round_body_mesh(scene, disc)
     lo, hi = g.body.lo, g.body.hi
     disc = disc or scene.discretisation
     h = mechanics_cells(scene, disc)

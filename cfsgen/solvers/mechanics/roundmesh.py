@@ -20,8 +20,7 @@ an exact union of boundary facets.
 Levels (:data:`ROUND_LEVELS`, our choice): cells per quarter of the circle
 (the core has as many per side), cells from the core to the mantle, and the
 target number of cells along the body (the arm's ``SOLID_LEVELS`` idea;
-measured in /work/scratch_helper7/round_arm_table.md's study, summarised in
-docs/scenes.md).
+measured on the paper's three examples: docs/scenes.md, "Scene round_arm").
 """
 
 from __future__ import annotations

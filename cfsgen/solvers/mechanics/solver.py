@@ -43,7 +43,6 @@ from cfsgen.solvers.mechanics.probes import DisplacementProbes
 from cfsgen.solvers.mechanics.records import FrameResult, record
 from cfsgen.solvers.mechanics.mesh import BodyMesh, body_mesh
 from cfsgen.solvers.mechanics.meshfile import scene_body_mesh
-from cfsgen.solvers.mechanics.roundmesh import round_body_mesh
 from cfsgen.solvers.mechanics.newton import Evaluation, NewtonResult, TangentStore, newton, quasi_newton
 
 log = logging.getLogger(__name__)
@@ -57,9 +56,7 @@ def scene_mesh(scene: Scene, disc: Discretisation | None = None) -> BodyMesh:
     file (read and checked; the level is not used)."""
     if scene.geometry.mesh is not None:
         return scene_body_mesh(scene)
-    if scene.geometry.cylinder is not None:
-        return round_body_mesh(scene, disc)
-    return body_mesh(scene, disc)
+    return body_mesh(scene, disc)  # a box, or a cylinder's O-grid
 
 
 class Mechanics:

@@ -149,7 +149,9 @@ def test_box_scenes_dump_and_hash_as_before_mesh_files():
     from cfsgen.scenes import actuator
 
     assert "mesh" not in arm().model_dump(mode="json")["geometry"]
-    assert (config_hash(arm()), config_hash(actuator())) == ("97824d8bb4264758", "361e1303275969eb")
+    # the arm's pin as tests/test_config.py has it since 3934dc7 (its electrostatics default moved it)
+    assert (config_hash(arm()), config_hash(actuator())) == ("2ef1df5c31c2cdca", "361e1303275969eb")
+    assert "cylinder" not in arm().model_dump(mode="json")["geometry"]
     sc = file_scene(Path("a.msh"), "mm")
     assert sc.model_dump(mode="json")["geometry"]["mesh"] == {"path": "a.msh", "unit": "mm"}
     assert validate_scene(sc.model_dump(mode="python")) == sc

@@ -163,7 +163,7 @@ def test_round_arm_tip_converges_on_the_paper_bending_load():
     """The paper's bending load (frame 40: F = 40 (-0.613, -3.953, 0) N, a 0.7 m tip deflection)
     on refined meshes, cells per quarter / radial / along = (3, 1, 10 n) for n = 1, 2, 4 at a
     fixed section, and (3, 1, 40), (6, 2, 40) for the section: the tip's changes shrink, the
-    observed orders are printed (measured: see /work/scratch_helper7/round_arm_table.md)."""
+    observed orders are printed."""
     load = Bending(vx=-0.613 * 10, vy=-3.953 * 10, frames=4)  # the same final load in 4 frames
 
     def tip(**disc):
