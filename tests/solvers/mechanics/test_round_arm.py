@@ -160,26 +160,35 @@ def test_round_arm_timoshenko_tip_deflection():
 
 @pytest.mark.slow
 def test_round_arm_tip_converges_on_the_paper_bending_load():
-    """The paper's bending load (frame 40: F = 40 (-0.613, -3.953, 0) N, a 0.7 m tip deflection)
-    on refined meshes, cells per quarter / radial / along = (3, 1, 10 n) for n = 1, 2, 4 at a
-    fixed section, and (3, 1, 40), (6, 2, 40) for the section: the tip's changes shrink, the
-    observed orders are printed."""
+    """The paper's bending load (frame 40: F = 40 (-0.613, -3.953, 0) N, a 0.72 m tip deflection)
+    on refined meshes: along the body at a fixed section (3 cells per quarter, 1 radial; axial
+    targets 10, 20, 40 give 16, 25, 44 cells through the electrodes' edges), and the section from
+    3 to 6 cells per quarter (2 radial) at 44 cells along.  The tip's changes shrink at an
+    observed order from the actual cell counts, printed (measured: changes 0.171, 0.0222 mm,
+    order 4.7; the section's refinement moves the tip by 1.1e-4 of it), and the section's
+    refinement is far within the tip target (0.5 %)."""
+    from scipy.optimize import brentq
+
     load = Bending(vx=-0.613 * 10, vy=-3.953 * 10, frames=4)  # the same final load in 4 frames
 
     def tip(**disc):
-        *_, last = Mechanics(round_at(0, **disc)).episode(load, keep_u=False)
+        mech = Mechanics(round_at(0, **disc))
+        *_, last = mech.episode(load, keep_u=False)
         assert last.converged
-        return last.tip_displacement
+        return last.tip_displacement, mech.body.mesh.nelements
 
-    along = [tip(cells_xy=3, cells_z=n) for n in (10, 20, 40)]
-    d1, d2 = np.linalg.norm(along[1] - along[0]), np.linalg.norm(along[2] - along[1])
-    order_z = np.log2(d1 / d2)
-    section = tip(cells_xy=6, cells_z=40)
-    d_sec = np.linalg.norm(section - along[2]) / np.linalg.norm(section)
-    print(f"along the body: changes {d1 * 1e3:.4g}, {d2 * 1e3:.4g} mm, observed order {order_z:.2f}; "
+    runs = [tip(cells_xy=3, cells_z=n) for n in (10, 20, 40)]
+    n = [cells // 21 for _, cells in runs]  # 21 cells a section at (3, 1)
+    assert n == [16, 25, 44]
+    d1, d2 = np.linalg.norm(runs[1][0] - runs[0][0]), np.linalg.norm(runs[2][0] - runs[1][0])
+    ratio = d1 / d2
+    order = brentq(lambda p: (n[0] ** -p - n[1] ** -p) / (n[1] ** -p - n[2] ** -p) - ratio, 0.5, 12)
+    section, _ = tip(cells_xy=6, cells_z=40)
+    d_sec = np.linalg.norm(section - runs[2][0]) / np.linalg.norm(section)
+    print(f"along the body ({n} cells): changes {d1 * 1e3:.4g}, {d2 * 1e3:.4g} mm, observed order {order:.2f}; "
           f"section 3 -> 6 cells per quarter: {d_sec:.2e} of the tip")
-    assert d2 < d1 / 4 and order_z > 2
-    assert d_sec < 5e-3  # the tip target, 0.5 %
+    assert d2 < d1 / 4 and order > 2
+    assert d_sec < 1e-3  # measured 1.1e-4; the tip target is 5e-3
 
 
 def test_cfs_sim_runs_the_round_arm_mechanics_only(tmp_path):
