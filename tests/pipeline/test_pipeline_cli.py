@@ -14,7 +14,6 @@ import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
-from cfsgen.config import Discretisation
 from cfsgen.datasets.merge import read_merged, without_timings
 from cfsgen.gen_cli import gen_app
 from cfsgen.pipeline.batch import BatchConfig, run_batch
@@ -124,7 +123,8 @@ def test_failures_reported_with_nonzero_exit(tmp_path):
 
 def test_sigkill_mid_run_then_resume_equals_uninterrupted(tmp_path):
     n, frames = 6, 4
-    ref = BatchConfig(scene=builtin_scene("arm").model_copy(update={"discretisation": Discretisation(level=0)}),
+    arm = builtin_scene("arm")  # at level 0 with its other defaults: what cfs-gen --level 0 resolves
+    ref = BatchConfig(scene=arm.model_copy(update={"discretisation": arm.discretisation.model_copy(update={"level": 0})}),
                       family="bending", episodes=n, out=tmp_path / "ref", frames=frames, capacitance=False)
     assert run_batch(ref).ok
     out = tmp_path / "killed"
