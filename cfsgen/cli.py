@@ -112,12 +112,9 @@ def sim(
         from cfsgen.resolve import check_readout_level
 
         try:
-            check_readout_level(sc)  # a body from a mesh file: surface levels only
+            check_readout_level(sc)  # a body from a mesh file or a round body: surface levels only
         except ConfigError as err:
             sim_fail(str(err))
-    if sc.geometry.cylinder is not None and not mechanics_only:  # its curved electrodes: no readouts yet
-        sim_fail(f"geometry.cylinder: readouts of a round body (scene {sc.name!r}) are not computed yet; "
-                 "use --mechanics-only")
     if not mechanics_only and not sc.readout_pairs():
         sim_fail(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --mechanics-only")
     out = out or Path(f"{sc.name}-{ld.family}.nc")

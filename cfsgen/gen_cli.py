@@ -119,9 +119,6 @@ def check_inputs(
     sc = resolved.scene
     if family not in sc.families:
         raise InputError(f"--family: scene {sc.name!r} has no family {family!r}; it has {', '.join(sc.families)}")
-    if capacitance and sc.geometry.cylinder is not None:  # its curved electrodes: no readouts yet
-        raise InputError(f"geometry.cylinder: readouts of a round body (scene {sc.name!r}) are not computed "
-                         "yet; use --no-capacitance")
     if capacitance and not sc.readout_pairs():
         raise InputError(f"layers: scene {sc.name!r} has no readouts (no electrodes); use --no-capacitance")
     if sc.geometry.mesh is not None:  # a body from a mesh file: read and checked before any work

@@ -61,8 +61,12 @@ def electrostatics_of(sc: Scene) -> EsLevel | SurfaceSettings:
 
 def check_readout_level(sc: Scene) -> None:
     """Raise :class:`ConfigError` where ``sc``'s electrostatics level cannot give its readouts: the air
-    grid is built round a box, so a body from a mesh file needs a surface level."""
+    grid is built round a box, so a body from a mesh file or a round body needs a surface level."""
     name = sc.discretisation.electrostatics_level
+    if sc.geometry.cylinder is not None and not is_surface_level(name):
+        raise ConfigError(f"discretisation.electrostatics_level: {name!r} is an air-grid level, and the air grid "
+                          f"cannot follow a round body (scene {sc.name!r}); use a surface level (--es-level "
+                          "surface, surface-x2 or surface-x4)")
     if sc.geometry.mesh is not None and not is_surface_level(name):
         raise ConfigError(f"discretisation.electrostatics_level: {name!r} is an air-grid level, and the air grid "
                           f"cannot follow a body from a mesh file ({sc.geometry.mesh.path}); use a surface level "

@@ -95,7 +95,9 @@ def round_arm() -> Scene:
         # on the three paper examples every recorded output (tip, plate force and moment) within
         # 0.06 % of level 3 (81,225 dofs); level 0 reads twist_elongate's plate moment 0.38 % off
         # (cfsgen.solvers.mechanics.roundmesh.ROUND_LEVELS; docs/scenes.md, "Scene round_arm").
-        discretisation=Discretisation(level=ROUND_DEFAULT_LEVEL),
+        # electrostatics: the surface boundary elements, as the arm's (the air grid is built round a box)
+        discretisation=Discretisation(level=ROUND_DEFAULT_LEVEL, electrostatics_level="surface",
+                                      rest_anchor="extrapolated"),
     )
 
 

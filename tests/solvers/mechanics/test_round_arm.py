@@ -191,15 +191,38 @@ def test_round_arm_tip_converges_on_the_paper_bending_load():
     assert d_sec < 1e-3  # measured 1.1e-4; the tip target is 5e-3
 
 
-def test_cfs_sim_runs_the_round_arm_mechanics_only(tmp_path):
-    """cfs-sim runs the round arm with --mechanics-only and refuses its readouts (not computed
-    yet on curved electrodes) with exit status 2 before any work."""
+def test_cfs_sim_runs_the_round_arm_and_refuses_the_air_grid(tmp_path):
+    """cfs-sim runs the round arm with --mechanics-only, and refuses an air-grid level for its readouts (the
+    grid is built round a box) with exit status 2 before any work, naming the field."""
     run = [sys.executable, "-m", "cfsgen.sim_main", "round_arm", "bending", "--frames", "1", "--level", "0", "-q",
            "--threads", "1"]
     out = tmp_path / "r.nc"
-    bad = subprocess.run(run + ["--out", str(out)], capture_output=True, text=True, env=subprocess_env(), cwd=tmp_path)
-    assert bad.returncode == 2 and "use --mechanics-only" in bad.stderr and not out.exists()
+    bad = subprocess.run(run + ["--out", str(out), "--es-level", "h20-sparse-coarsened"], capture_output=True, text=True,
+                         env=subprocess_env(), cwd=tmp_path)
+    assert bad.returncode == 2 and "discretisation.electrostatics_level" in bad.stderr and not out.exists()
     ok = subprocess.run(run + ["--out", str(out), "--mechanics-only"], capture_output=True, text=True, env=subprocess_env(),
                         cwd=tmp_path)
     assert ok.returncode == 0, ok.stderr
     assert out.exists() and "9603 dofs" in ok.stdout
+
+
+def test_round_arm_readouts_on_its_curved_electrodes():
+    """The round arm's readouts by the surface boundary elements on its curved patches: 24 per frame with
+    the body's symmetries at rest (a layer's four adjacent pairs alike and its two opposite pairs alike: a
+    quarter turn maps the section and electrodes onto themselves; layers 1 and 4, 2 and 3 alike: the mirror
+    at mid-length; the mesh shares both, so to rounding, bound 1e-9), and under the paper's bending towards
+    -y the pairs with electrode 2 (+y, stretched) rise and those with electrode 4 (-y, compressed) fall in
+    every layer, as on the box arm (tests/pipeline/test_coupled.py)."""
+    from cfsgen.pipeline.episode import run_episode
+
+    sc = round_arm()
+    disc = sc.discretisation.model_copy(update={"level": 0, "rest_anchor": "none"})
+    ds = run_episode(sc.model_copy(update={"discretisation": disc}), Bending(vx=0.0, vy=-3.0, frames=3))
+    assert ds.attrs["electrostatics_solver"] == "surface" and ds.capacitance.shape == (3, 24)
+    rest = ds.capacitance_rest.values.reshape(4, 6)  # pairs (1,2) (1,3) (1,4) (2,3) (2,4) (3,4) per layer
+    assert np.all(rest > 0)
+    np.testing.assert_allclose(rest[:, [2, 3, 5]], rest[:, [0, 0, 0]], rtol=1e-9)  # adjacent pairs
+    np.testing.assert_allclose(rest[:, 4], rest[:, 1], rtol=1e-9)  # opposite pairs
+    np.testing.assert_allclose(rest[::-1], rest, rtol=1e-9)  # the mirror at mid-length
+    c = ds.calibrated.values[-1].reshape(4, 6)
+    assert np.all(c[:, [0, 3]] > 0) and np.all(c[:, [2, 5]] < 0), c
