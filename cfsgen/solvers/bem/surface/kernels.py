@@ -267,14 +267,11 @@ def near_trees(nodes, box, kind, gp, gw, levels, first, stop, tbox, tc, tsize, t
                 if level == levels or n_used + 4 > T:
                     continue
                 # the children, split as _near splits
-                if hu > 2.0 * hv * _TIE:
-                    pieces = ((u0, uc, v0, v1), (uc, u1, v0, v1))
-                    for a in range(2):
-                        tbox[j, n_used, 0], tbox[j, n_used, 1], tbox[j, n_used, 2], tbox[j, n_used, 3] = pieces[a]
-                        tchild[j, k, a] = n_used
-                        n_used += 1
-                elif hv > 2.0 * hu * _TIE:
-                    pieces = ((u0, u1, v0, vc), (u0, u1, vc, v1))
+                if hu > 2.0 * hv * _TIE or hv > 2.0 * hu * _TIE:  # in two, across the longer side
+                    if hu > 2.0 * hv * _TIE:
+                        pieces = ((u0, uc, v0, v1), (uc, u1, v0, v1))
+                    else:
+                        pieces = ((u0, u1, v0, vc), (u0, u1, vc, v1))
                     for a in range(2):
                         tbox[j, n_used, 0], tbox[j, n_used, 1], tbox[j, n_used, 2], tbox[j, n_used, 3] = pieces[a]
                         tchild[j, k, a] = n_used
