@@ -65,7 +65,7 @@ def design(
     scene: Annotated[str, typer.Option(help="Built-in box scene.")] = "arm",
     config: Annotated[Optional[Path], typer.Option(help="Scene config TOML instead of --scene.")] = None,
     level: Annotated[Optional[int], typer.Option(help="Mechanics discretisation level.")] = None,
-    es_level: Annotated[str, typer.Option(help="Surface electrostatics level: surface, surface-x2, surface-x4.")] = "surface",
+    es_level: Annotated[str, typer.Option(help="Surface electrostatics level: surface-lean, surface, surface-x2, surface-x4.")] = "surface",
     seed: Annotated[int, typer.Option(help="Sampling seed of the episodes.")] = 0,
     out: Annotated[Path, typer.Option(help="Study folder.")] = Path("study"),
     workers: Annotated[int, typer.Option(help="Local worker processes.")] = 1,

@@ -77,8 +77,9 @@ def test_builtin_scenes_are_valid_and_hash_stably():
     # the field Discretisation.corner_grading moved both again, and the actuator's
     # graded default with it: BENCHMARKS.md, "Actuator mechanics: graded towards the
     # chamber's edges"; the arm's move to the surface electrostatics with its extrapolated rest
-    # moved the arm's: BENCHMARKS.md, "Surface boundary elements")
-    assert config_hash(arm()) == "2ef1df5c31c2cdca"  # mechanics level 2, surface, rest extrapolated
+    # moved the arm's, and its move to the level surface-lean again: BENCHMARKS.md, "Surface
+    # boundary elements")
+    assert config_hash(arm()) == "1a0e3dde58b35ff1"  # mechanics level 2, surface-lean, rest extrapolated
     assert config_hash(actuator()) == "361e1303275969eb"  # level 0 graded in 3 halvings
     assert len(arm().readout_pairs()) == 24 and len(actuator().readout_pairs()) == 12
     assert arm().readout_pairs()[:6] == [(1, 1, 2), (1, 1, 3), (1, 1, 4), (1, 2, 3), (1, 2, 4), (1, 3, 4)]
@@ -179,13 +180,13 @@ def test_selective_reduced_integration_flag(tmp_path: Path):
 
 
 def test_electrostatics_level_names(tmp_path: Path):
-    """The model's default is "h20-sparse-coarsened" (our choice; the arm sets "surface"); an unknown name, the retired alias
+    """The model's default is "h20-sparse-coarsened" (our choice; the arm sets "surface-lean"); an unknown name, the retired alias
     "default" or a name of before the rename ("lean", "medium", ...) is rejected naming the field,
     and the message says what to use."""
     from cfsgen.config import Discretisation
 
     assert Discretisation().electrostatics_level == "h20-sparse-coarsened"
-    assert arm().discretisation.electrostatics_level == "surface" and arm().discretisation.rest_anchor == "extrapolated"
+    assert arm().discretisation.electrostatics_level == "surface-lean" and arm().discretisation.rest_anchor == "extrapolated"
     cases = [("default", "the former default is 'h12.5'"), ("ultra", "known: h20-sparse-coarsened, h20-sparse, h20")]
     cases += [(old, f"the same level is now {new!r}") for old, new in FORMER_LEVEL_NAMES.items()]
     for bad, text in cases:

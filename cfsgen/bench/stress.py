@@ -14,7 +14,7 @@ Checks per converged frame of the mechanics:
 * admissibility: min det F > 0;
 * scaling cases (E_1kPa, E_1GPa): last tip displacement equal to the unscaled reference's;
 * readouts (the arm's cases, ``electrostatics=True``): every converged frame gets
-  them from the surface boundary elements (level ``surface``), or fails with the
+  them from the surface boundary elements (the scene's level, ``surface-lean`` for the arm), or fails with the
   solver's reason (a deformed surface that touches itself); a Maxwell matrix
   must be finite, with positive diagonal, negative off-diagonal entries and
   positive row sums (some flux of every conductor reaches infinity), and
@@ -214,10 +214,11 @@ def maxwell_ok(K: np.ndarray) -> bool:
 def _readouts(res: "CaseResult", mech: Mechanics, loaded: list[FrameResult]) -> None:
     """Surface readouts of every converged frame of ``loaded``, checked (the module notes)."""
     from cfsgen.solvers.bem.surface import SurfaceGeometryError, SurfaceSolver
-    from cfsgen.solvers.bem.surface_levels import surface_settings
+    from cfsgen.solvers.bem.surface_levels import is_surface_level, surface_settings
 
     t0 = time.perf_counter()
-    solver = SurfaceSolver(mech.scene, mech, surface_settings("surface"))
+    level = mech.scene.discretisation.electrostatics_level
+    solver = SurfaceSolver(mech.scene, mech, surface_settings(level if is_surface_level(level) else "surface-lean"))
     res.es_asked, res.es_frames, res.es_asymmetry, ok = len(loaded), 0, 0.0, True
     for rec in loaded:
         try:

@@ -281,8 +281,9 @@ class ElectrodePlacement:
 # far air shells coarsened with hanging nodes.
 ES_LEVEL_NAMES = ("h20-sparse-coarsened", "h20-sparse", "h20", "h12.5", "h7", "h5", "h3.5")
 # The surface boundary element solver's presets (cfsgen.solvers.bem.surface_levels): no air
-# at all, panels on the mechanics' own boundary faces; "-x2", "-x4" halve every panel once, twice.
-SURFACE_LEVEL_NAMES = ("surface", "surface-x2", "surface-x4")
+# at all, panels on the mechanics' own boundary faces; "-x2", "-x4" halve every panel once, twice;
+# "-lean" makes every panel sqrt(2) times larger (the arm's default: half the cost, the same error).
+SURFACE_LEVEL_NAMES = ("surface-lean", "surface", "surface-x2", "surface-x4")
 #: The former names of the same presets (BENCHMARKS.md, "Level names": its older sections use them).
 FORMER_LEVEL_NAMES = {"lean": "h20-sparse-coarsened", "fast": "h20-sparse", "draft": "h20", "coarse": "h12.5",
                       "medium": "h7", "fine": "h5", "finest": "h3.5"}

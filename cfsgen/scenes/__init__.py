@@ -57,10 +57,11 @@ def arm() -> Scene:
         # the plate moment 1.2 % off on twist_elongate and twist_bend.  See
         # cfsgen.solvers.mechanics.mesh.SOLID_LEVELS and BENCHMARKS.md, "Mechanics".
         # Electrostatics: the surface boundary elements (our choice, measured: BENCHMARKS.md,
-        # "Surface boundary elements"): calibrated readouts within 0.2 % of the largest |c| of the
-        # converged solution at the air grid's time per frame, where the air grid's default was
-        # 2.8 % off; the rest value extrapolated from three refinements of the same solver.
-        discretisation=Discretisation(level=2, electrostatics_level="surface", rest_anchor="extrapolated"),
+        # "Surface boundary elements"), at "surface-lean": calibrated readouts about 0.2 % of the
+        # largest |c| from the converged solution (as close as "surface", at 0.6 times its time per
+        # frame), where the air grid's default was 2.8 % off; the rest value extrapolated from
+        # three refinements of the same solver.
+        discretisation=Discretisation(level=2, electrostatics_level="surface-lean", rest_anchor="extrapolated"),
     )
 
 

@@ -62,20 +62,20 @@ def test_a_surface_episode_records_its_solver_and_its_own_rest_state():
 
 
 def test_the_arm_default_reports_its_readouts_on_the_extrapolated_rest():
-    """The arm's default (surface, rest_anchor "extrapolated"): C = C_rest,extrapolated (1 + c), c the level's own.
+    """The arm's default (surface-lean, rest_anchor "extrapolated"): C = C_rest,extrapolated (1 + c), c the level's own.
 
-    The extrapolated rest of the arm is 0.55-1.04 % above the level's own (BENCHMARKS.md, "Surface
+    The extrapolated rest of the arm is 0.47-1.87 % above the level's own (BENCHMARKS.md, "Surface
     boundary elements"): the default's own rest value reads low at first order in the panel size.
     """
     from cfsgen.config import Bending
 
     sc = builtin_scene("arm")
-    assert (sc.discretisation.electrostatics_level, sc.discretisation.rest_anchor) == ("surface", "extrapolated")
+    assert (sc.discretisation.electrostatics_level, sc.discretisation.rest_anchor) == ("surface-lean", "extrapolated")
     ds = run_episode(sc, Bending(vx=-0.613, vy=-3.953, frames=2))
     assert ds.attrs["rest_anchor"] == "extrapolated" and ds.attrs["electrostatics_solver"] == "surface"
     own, rest = ds.capacitance_rest_own.values, ds.capacitance_rest.values
     excess = rest / own - 1
-    assert np.all(excess > 0.004) and np.all(excess < 0.012), excess
+    assert np.all(excess > 0.004) and np.all(excess < 0.022), excess
     np.testing.assert_allclose(ds.capacitance.values, rest * (1 + ds.calibrated.values), rtol=1e-12)
     assert ds.electrostatics_corrections.values[0] == 0 and ds.electrostatics_corrections.values[1] > 0
 

@@ -5,7 +5,12 @@ the finite element presets live in :mod:`cfsgen.solvers.electrostatics.levels`,
 the surface ones here.  ``surface`` is the solver's default settings (our
 choice, measured by ``cfs-bench surface``: BENCHMARKS.md, "Surface boundary
 elements"); ``surface-x2`` and ``surface-x4`` halve every panel size once and
-twice (the refinement sequence of the convergence checks).  The names are
+twice (the refinement sequence of the convergence checks and of the
+extrapolated rest value); ``surface-lean`` makes every panel size sqrt(2)
+times larger (half a refinement step back: the arm's default since
+2026-12-23, whose calibrated readouts are as close to the converged ones as
+``surface``'s at 0.6 times its time per frame; BENCHMARKS.md, "Surface
+boundary elements", "The frontier").  The names are
 declared in :data:`cfsgen.config.SURFACE_LEVEL_NAMES`, so that validating a
 config needs no solver; this module checks that the two lists agree.
 """
@@ -20,8 +25,8 @@ __all__ = ["surface_settings", "is_surface_level", "settings_key", "REFINEMENTS"
 # bump when a change of the surface solver changes its numbers (invalidates shards and rest caches)
 SURFACE_VERSION = "surface-2"
 
-#: halvings of every panel size per preset
-REFINEMENTS = {"surface": 0, "surface-x2": 1, "surface-x4": 2}
+#: halvings of every panel size per preset (-0.5: every size times sqrt(2))
+REFINEMENTS = {"surface-lean": -0.5, "surface": 0, "surface-x2": 1, "surface-x4": 2}
 if tuple(REFINEMENTS) != SURFACE_LEVEL_NAMES:  # pragma: no cover - a slip in one of the two lists
     raise RuntimeError(f"surface presets {tuple(REFINEMENTS)} differ from cfsgen.config.SURFACE_LEVEL_NAMES {SURFACE_LEVEL_NAMES}")
 

@@ -92,8 +92,9 @@ class SurfaceSettings:
     n_radial: int = 6  # on the square piece round the point (elongated panels' ends have the near rule)
     n_angular: int = 12
 
-    def refined(self, k: int) -> "SurfaceSettings":
-        """These settings with every panel size halved ``k`` times (a refinement sequence)."""
+    def refined(self, k: float) -> "SurfaceSettings":
+        """These settings with every panel size halved ``k`` times (a refinement sequence; k = -0.5:
+        every size times sqrt(2))."""
         f = 0.5**k
         return replace(self, h_max=self.h_max * f, h_edge=self.h_edge * f, h_body=self.h_body * f)
 
