@@ -58,6 +58,23 @@ def _ints(option: str, text: str) -> list[int]:
         fail(f"{option} {text!r}: expected comma-separated integers")
 
 
+def _refinements(text: str) -> list[float]:
+    """``--levels`` of ``cfs-bench surface``: refinements k (numbers, at least -1: coarser panels no
+    longer resolve an electrode) or surface preset names, in the order given."""
+    from cfsgen.solvers.bem.surface_levels import REFINEMENTS
+
+    ks = []
+    for v in text.split(","):
+        v = v.strip()
+        try:
+            ks.append(float(REFINEMENTS[v]) if v in REFINEMENTS else float(v))
+        except ValueError:
+            fail(f"--levels {text!r}: expected refinements (numbers) or preset names ({', '.join(REFINEMENTS)})")
+    if not ks or min(ks) < -1:
+        fail(f"--levels: refinements are at least -1, got {text!r}")
+    return ks
+
+
 def _positive(option: str, value: Optional[int]) -> None:
     if value is not None and value < 1:
         fail(f"{option}: expected a positive integer, got {value}")
@@ -297,10 +314,11 @@ def bench_es_grid(
 
 
 def bench_surface(
-    scene: str = typer.Option("arm", "--scene", help="arm or actuator."),
+    scene: str = typer.Option("arm", "--scene", help="A built-in scene: arm, actuator or round_arm."),
     family: Optional[str] = typer.Option(None, "--family", help="Load family (default: bending for the arm, inflation for the actuator)."),
     frames: Optional[str] = typer.Option(None, "--frames", help="Frames, comma-separated (default: the paper's examples: 10,20,40; twist_bend 13,26,40; inflation 10,20)."),
-    levels: str = typer.Option("0,1,2", "--levels", help="Refinements k of the default panels (each halves every panel size), comma-separated."),
+    levels: str = typer.Option("-0.5,0,1,2", "--levels", help="Refinements k of the 'surface' panels (each halves every panel size; -0.5: every size times sqrt(2), 'surface-lean'), or preset names, comma-separated."),
+    mech_levels: Optional[str] = typer.Option(None, "--mech-levels", help="Instead: the scene's surface level at these mechanics levels, comma-separated (the last is the reference)."),
     json: str = typer.Option("bench-surface.json", "--json", help="Where to write the results."),
 ) -> None:
     """Surface boundary elements: readouts at a refinement sequence on the paper's example frames, their convergence and time per frame."""
@@ -309,12 +327,19 @@ def bench_surface(
     from cfsgen.scenes import BUILTIN
 
     _choice("--scene", scene, sorted(BUILTIN))
-    ks = _ints("--levels", levels)
-    if any(k < 0 for k in ks) or not ks:
-        fail(f"--levels: refinements are non-negative integers, got {levels!r}")
+    ks = _refinements(levels)
     fr = tuple(_ints("--frames", frames)) if frames else None
     if fr is not None and min(fr) < 1:
         fail(f"--frames: frames start at 1, got {frames!r}")
+    if mech_levels is not None:
+        ms = _ints("--mech-levels", mech_levels)
+        if not ms or min(ms) < 0:
+            fail(f"--mech-levels: mechanics levels are non-negative integers, got {mech_levels!r}")
+        res = surface.mechanics_levels(scene, family, tuple(ms), fr)
+        typer.echo(surface.mechanics_table(res))
+        write_json(res, json)
+        typer.echo(f"wrote {json}")
+        return
     res = surface.run(scene, family, fr, levels=tuple(ks))
     typer.echo(surface.table(res))
     write_json(res, json)

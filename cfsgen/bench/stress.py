@@ -200,8 +200,9 @@ GAS_LAW_TOL = 1e-12
 LOCKING_TOL = 0.02
 SCALING_TOL = 1e-6
 # largest |K_ij - K_ji| / |K_ij| of the readouts: a measure of the collocation's discretisation error,
-# measured 1.8e-4 to 5.5e-4 over every frame of every arm case at the level `surface` (BENCHMARKS.md,
-# "Stress"); the bound is ten times that: a frame far from symmetric is one the solver did not resolve
+# measured 1.8e-4 to 5.5e-4 over every frame of every arm case at the level `surface`, and 7.4e-5 to
+# 3.2e-3 at `surface-lean` (the largest at 3x the sampled tip forces; BENCHMARKS.md, "Stress"); the
+# bound, set at ten times `surface`'s largest: a frame far from symmetric is one the solver did not resolve
 ASYMMETRY_TOL = 5e-3
 
 

@@ -28,10 +28,12 @@ from cfsgen.scenes import builtin_scene
 from cfsgen.solvers.bem.surface import SurfaceSettings, SurfaceSolver
 from cfsgen.solvers.mechanics import Mechanics
 
-__all__ = ["PAPER_FRAMES", "run", "table"]
+__all__ = ["PAPER_FRAMES", "FAMILY_FRAMES", "mechanics_levels", "mechanics_table", "run", "table"]
 
 # the frames issue 32 asks for, per (scene, family)
 PAPER_FRAMES = {("arm", "bending"): (10, 20, 40), ("arm", "twist_bend"): (13, 26, 40), ("actuator", "inflation"): (10, 20)}
+# another body (the round arm) under the same family takes the arm's frames of it
+FAMILY_FRAMES = {"bending": (10, 20, 40), "twist_bend": (13, 26, 40), "twist_elongate": (10, 20, 40), "inflation": (10, 20)}
 OF_LARGEST = 0.005  # docs/scenes.md: c within 0.5 % of the episode's largest |c|
 PER_READOUT = 0.02  # ... and within 2 % of the readout's own largest |Delta C|
 FLOOR = 0.1e-15  # ... or 0.1 fF, whichever is larger (F)
@@ -61,10 +63,10 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
 
     Parameters
     ----------
-    scene_name : "arm" or "actuator".
+    scene_name : a built-in scene ("arm", "actuator", "round_arm").
     family : load family (default: bending for the arm, inflation for the actuator).
-    frames : frames to solve (default :data:`PAPER_FRAMES`).
-    levels : refinement levels k of ``settings.refined(k)``.
+    frames : frames to solve (default :data:`PAPER_FRAMES`, else the family's of :data:`FAMILY_FRAMES`).
+    levels : refinement levels k of ``settings.refined(k)`` (-0.5: ``surface-lean`` with the default settings).
     settings : base settings (default ``SurfaceSettings()``).
     flat : flat-panel cross-check, ``PanelSettings`` keyword arguments (``h``, ``smallest``,
         ``growth``) of :mod:`cfsgen.solvers.bem.panels`, or None for none.
@@ -78,7 +80,7 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
     """
     scene = builtin_scene(scene_name)
     family = family or ("inflation" if scene.geometry.chamber is not None else "bending")
-    frames = tuple(frames or PAPER_FRAMES[(scene_name, family)])
+    frames = tuple(frames or PAPER_FRAMES.get((scene_name, family), FAMILY_FRAMES[family]))
     settings = settings or SurfaceSettings()
     mech, U, t_mech = _episode(scene, family, frames, load)
     out = {"scene": scene_name, "family": family, "load": load or {}, "frames": list(frames), "settings": repr(settings),
@@ -89,7 +91,7 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
         solver = SurfaceSolver(scene, mech, st)
         t_build = time.perf_counter() - t0
         rest = solver.solve(None)
-        row = {"level": k, "key": st.key(), "panels": solver.n_panels, "build_s": t_build,
+        row = {"level": k, "preset": _preset(k), "key": st.key(), "panels": solver.n_panels, "build_s": t_build,
                "rest_pF": (rest.C * 1e12).tolist(), "rest_s": rest.timings, "frames": {}}
         for t in frames:
             r = solver.solve(U[t])
@@ -103,6 +105,13 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
     if flat is not None:
         out["flat"] = _flat_check(scene, mech, U, flat, flat_frame or max(frames), out, tuple(flat_axes))
     return out
+
+
+def _preset(k: float) -> str:
+    """The surface preset of refinement ``k`` of the default settings, or '' (a study's own level)."""
+    from cfsgen.solvers.bem.surface_levels import REFINEMENTS
+
+    return next((name for name, r in REFINEMENTS.items() if r == k), "")
 
 
 def _convergence(out: dict) -> None:
@@ -156,7 +165,8 @@ def table(result: dict) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for row in r["levels"]:
         prev = (f"{100 * row['dc_of_largest']:.3f} %", f"{row['dc_of_per_readout']:.2f}", "yes" if row["converged"] else "no") if "dc_of_largest" in row else ("", "", "")
-        lines.append(f"| {row['level']} | {row['panels']} | {row['time_per_frame_s']:.2f} | {100 * row['rest_vs_finest']:.3f} % | "
+        name = row.get("preset") or _preset(row["level"])
+        lines.append(f"| {row['level']:g}{f' ({name})' if name else ''} | {row['panels']} | {row['time_per_frame_s']:.2f} | {100 * row['rest_vs_finest']:.3f} % | "
                      f"{prev[0]} | {prev[1]} | {100 * row['c_vs_finest_of_largest']:.3f} % | {prev[2]} |")
     fin = r["levels"][-1]
     lines += ["", "rest readouts (pF) at the finest level: " + ", ".join(f"{c:.4f}" for c in fin["rest_pF"][:6]) + " ..."]
@@ -166,4 +176,49 @@ def table(result: dict) -> str:
                      f"differs from the finest surface level by up to {100 * f['rest_surface_vs_flat']:.2f} %, c by "
                      f"{100 * f['c_surface_vs_flat_of_largest']:.3f} % of the largest |c| (per level: "
                      + ", ".join(f"{100 * e:.3f} %" for e in f["c_levels_vs_flat_of_largest"]) + ")")
+    return "\n".join(lines)
+
+
+def mechanics_levels(scene_name: str, family: str | None, levels: tuple[int, ...], frames: tuple[int, ...] | None = None,
+                     es_level: str | None = None) -> dict:
+    """Calibrated readouts of ``frames`` at mechanics ``levels`` (the scene's surface level, or ``es_level``).
+
+    The panels follow each level's boundary faces, so a row moves both discretisations; the last
+    level is the reference.  Returns per level the panel count, mechanics dofs, the episode's
+    mechanics time (s) and c, and each level's largest |c - c_finest| over the largest |c|.
+    """
+    from cfsgen.solvers.bem.surface_levels import is_surface_level, surface_settings
+
+    base = builtin_scene(scene_name)
+    family = family or ("inflation" if base.geometry.chamber is not None else "bending")
+    frames = tuple(frames or PAPER_FRAMES.get((scene_name, family), FAMILY_FRAMES[family]))
+    es = es_level or base.discretisation.electrostatics_level
+    if not is_surface_level(es):
+        raise ValueError(f"electrostatics level {es!r} is not a surface level")
+    out = {"scene": scene_name, "family": family, "frames": list(frames), "es_level": es, "levels": []}
+    for L in levels:
+        sc = base.model_copy(update={"discretisation": base.discretisation.model_copy(update={"level": L})})
+        mech, U, t_mech = _episode(sc, family, frames)
+        solver = SurfaceSolver(sc, mech, surface_settings(es))
+        rest = solver.solve(None)
+        c = [(solver.solve(U[t]).C / rest.C - 1).tolist() for t in frames]
+        out["levels"].append({"level": L, "dofs": int(U[frames[0]].size), "panels": solver.n_panels,
+                              "mechanics_s": t_mech, "c": c})
+        print(f"[bench surface] {scene_name} {family} mechanics level {L}: {solver.n_panels} panels", file=sys.stderr, flush=True)
+    ref = np.array(out["levels"][-1]["c"])
+    out["largest_abs_c"] = largest = float(np.abs(ref).max())
+    for row in out["levels"]:
+        row["c_vs_finest_of_largest"] = float(np.abs(np.array(row["c"]) - ref).max() / largest)
+    return out
+
+
+def mechanics_table(result: dict) -> str:
+    """:func:`mechanics_levels` as a markdown table."""
+    r = result
+    lines = [f"{r['scene']} {r['family']}, frames {', '.join(map(str, r['frames']))}, electrostatics {r['es_level']}; "
+             f"largest |c| {r['largest_abs_c']:.4g}", "",
+             "| mechanics level | dofs | panels | mechanics s (episode) | c vs the last level (of largest c) |", "|---|---|---|---|---|"]
+    for row in r["levels"]:
+        lines.append(f"| {row['level']} | {row['dofs']} | {row['panels']} | {row['mechanics_s']:.1f} | "
+                     f"{100 * row['c_vs_finest_of_largest']:.3f} % |")
     return "\n".join(lines)

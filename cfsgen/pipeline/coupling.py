@@ -108,8 +108,9 @@ def extrapolated_rest(scene: Scene, mech: Mechanics, use_cache: bool = True) -> 
     ``p = log2((C1 - C0) / (C2 - C1))``: checked, not assumed.  Within :data:`ORDER_RANGE` the
     value is ``C2 + (C2 - C1) / (2^p - 1)``, else (a sequence not yet in its asymptotic range)
     the finest value C2, logged.  Cached on disk by the scene, the solver's version and the
-    panels; returns the values and a record (orders, the three sequences, which readouts fell
-    back) for the dataset.  The key is :func:`rest_surface_digest`: the refinements' solves
+    panels; returns the values and a record of a computed extrapolation (its orders and how many
+    readouts fell back; empty when the values come from the cache, whose file keeps the same as
+    attributes beside the three sequences).  The key is :func:`rest_surface_digest`: the refinements' solves
     cost tens of seconds (10,688 panels on the arm), once per body, electrodes and mesh.
     """
     import json

@@ -64,7 +64,7 @@ def test_bad_panels_exit_2_naming_the_option():
     assert "cfs-bench: error: --panels '0.02:x:2': expected H:SMALLEST:GROWTH in m" in res.stderr
 
 
-@pytest.mark.parametrize("args, says", [(["--levels", "0,-1"], "--levels"), (["--frames", "0,10"], "--frames"),
+@pytest.mark.parametrize("args, says", [(["--levels", "0,-2"], "--levels"), (["--levels", "0,surface-x8"], "--levels"), (["--mech-levels", "0,-1"], "--mech-levels"), (["--frames", "0,10"], "--frames"),
                                         (["--scene", "finger"], "--scene")])
 def test_surface_bench_refuses_bad_input_before_any_work(tmp_path, args, says):
     from typer.testing import CliRunner
