@@ -31,10 +31,12 @@ def test_set_dotted_keys_and_bad_items():
 
 def test_resolved_scene_carries_its_level_object():
     from cfsgen.solvers.bem.surface import SurfaceSettings
+    from cfsgen.solvers.bem.surface_levels import surface_settings
 
     r = resolve_scene("arm")
     assert r.scene == arm() and config_hash(r.scene) == config_hash(arm())
-    assert isinstance(r.es_level, SurfaceSettings) and r.es_level == SurfaceSettings()  # the arm's default
+    # the arm's default, surface-lean: every panel size of the default settings times sqrt(2)
+    assert isinstance(r.es_level, SurfaceSettings) and r.es_level == surface_settings("surface-lean") == SurfaceSettings().refined(-0.5)
     r = resolve_scene("arm", es_level="h20-sparse-coarsened")
     assert isinstance(r.es_level, EsLevel) and r.es_level == resolve_level(r.scene, "h20-sparse-coarsened")
     r = resolve_scene("actuator", level=1, es_level="h20-sparse")
