@@ -77,11 +77,12 @@ def design(
     from cfsgen.config.layout import apply_layout
     from cfsgen.pipeline.design import StudySettings, layout_study, study_table
     from cfsgen.resolve import resolve_scene
+    from cfsgen.config import SURFACE_LEVEL_NAMES
     from cfsgen.solvers.bem.surface_levels import is_surface_level
 
     # every input checked before any work
     if not is_surface_level(es_level):
-        fail(PROG, f"--es-level: {es_level!r} is not a surface level (surface, surface-x2, surface-x4): the layouts "
+        fail(PROG, f"--es-level: {es_level!r} is not a surface level ({', '.join(SURFACE_LEVEL_NAMES)}): the layouts "
                    "reuse the stored surfaces")
     if workers < 1:
         fail(PROG, f"--workers: expected a positive integer, got {workers}")

@@ -25,6 +25,7 @@ from pydantic import ValidationError
 
 from cfsgen.config import (
     FAMILIES,
+    SURFACE_LEVEL_NAMES,
     ConfigError,
     Discretisation,
     Scene,
@@ -66,12 +67,17 @@ def check_readout_level(sc: Scene) -> None:
     if sc.geometry.cylinder is not None and not is_surface_level(name):
         raise ConfigError(f"discretisation.electrostatics_level: {name!r} is an air-grid level, and the air grid "
                           f"cannot follow a round body (scene {sc.name!r}); use a surface level (--es-level "
-                          "surface, surface-x2 or surface-x4)")
+                          f"{_surface_names()})")
     if sc.geometry.mesh is not None and not is_surface_level(name):
         raise ConfigError(f"discretisation.electrostatics_level: {name!r} is an air-grid level, and the air grid "
                           f"cannot follow a body from a mesh file ({sc.geometry.mesh.path}); use a surface level "
-                          "(--es-level surface, surface-x2 or surface-x4, or electrostatics_level = \"surface\" "
+                          f"(--es-level {_surface_names()}, or electrostatics_level = \"surface\" "
                           "under [discretisation] in the config)")
+
+
+def _surface_names() -> str:
+    """The surface presets for a message: "a, b, c or d"."""
+    return ", ".join(SURFACE_LEVEL_NAMES[:-1]) + " or " + SURFACE_LEVEL_NAMES[-1]
 
 
 def scene_from(scene: str | None = None, config: str | Path | None = None) -> Scene:

@@ -214,12 +214,15 @@ def maxwell_ok(K: np.ndarray) -> bool:
 
 def _readouts(res: "CaseResult", mech: Mechanics, loaded: list[FrameResult]) -> None:
     """Surface readouts of every converged frame of ``loaded``, checked (the module notes)."""
-    from cfsgen.solvers.bem.surface import SurfaceGeometryError, SurfaceSolver
-    from cfsgen.solvers.bem.surface_levels import is_surface_level, surface_settings
+    from cfsgen.resolve import electrostatics_of
+    from cfsgen.scenes import builtin_scene
+    from cfsgen.solvers.bem.surface import SurfaceGeometryError, SurfaceSettings, SurfaceSolver
 
     t0 = time.perf_counter()
-    level = mech.scene.discretisation.electrostatics_level
-    solver = SurfaceSolver(mech.scene, mech, surface_settings(level if is_surface_level(level) else "surface-lean"))
+    es = electrostatics_of(mech.scene)
+    if not isinstance(es, SurfaceSettings):  # a case at an air-grid level: the arm's default surface level
+        es = electrostatics_of(builtin_scene("arm"))
+    solver = SurfaceSolver(mech.scene, mech, es)
     res.es_asked, res.es_frames, res.es_asymmetry, ok = len(loaded), 0, 0.0, True
     for rec in loaded:
         try:

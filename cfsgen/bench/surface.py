@@ -39,6 +39,13 @@ PER_READOUT = 0.02  # ... and within 2 % of the readout's own largest |Delta C|
 FLOOR = 0.1e-15  # ... or 0.1 fF, whichever is larger (F)
 
 
+def _family_frames(scene, family: str | None, frames: tuple[int, ...] | None) -> tuple[str, tuple[int, ...]]:
+    """The load family (default: inflation for a chamber body, else bending) and the frames (default:
+    :data:`PAPER_FRAMES`, else the family's :data:`FAMILY_FRAMES`) of a benchmark of ``scene``."""
+    family = family or ("inflation" if scene.geometry.chamber is not None else "bending")
+    return family, tuple(frames or PAPER_FRAMES.get((scene.name, family), FAMILY_FRAMES[family]))
+
+
 def _episode(scene, family: str, frames: tuple[int, ...], load: dict | None = None):
     """Nodal displacements (m) of ``frames`` of the paper's example of ``family`` (fields changed by
     ``load``), and the mechanics."""
@@ -79,8 +86,7 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
     (pF), calibrated readouts, and the convergence checks.
     """
     scene = builtin_scene(scene_name)
-    family = family or ("inflation" if scene.geometry.chamber is not None else "bending")
-    frames = tuple(frames or PAPER_FRAMES.get((scene_name, family), FAMILY_FRAMES[family]))
+    family, frames = _family_frames(scene, family, frames)
     settings = settings or SurfaceSettings()
     mech, U, t_mech = _episode(scene, family, frames, load)
     out = {"scene": scene_name, "family": family, "load": load or {}, "frames": list(frames), "settings": repr(settings),
@@ -190,8 +196,7 @@ def mechanics_levels(scene_name: str, family: str | None, levels: tuple[int, ...
     from cfsgen.solvers.bem.surface_levels import is_surface_level, surface_settings
 
     base = builtin_scene(scene_name)
-    family = family or ("inflation" if base.geometry.chamber is not None else "bending")
-    frames = tuple(frames or PAPER_FRAMES.get((scene_name, family), FAMILY_FRAMES[family]))
+    family, frames = _family_frames(base, family, frames)
     es = es_level or base.discretisation.electrostatics_level
     if not is_surface_level(es):
         raise ValueError(f"electrostatics level {es!r} is not a surface level")
