@@ -9,10 +9,11 @@ The layouts come from a TOML file, one ``[[layout]]`` table each::
     width_mm = 30
     height_mm = 105
 
-``cfs-design LAYOUTS.toml --episodes 100 --seeds 3 --out study`` runs the
-mechanics once per episode, each layout's readouts from the stored surfaces,
-and trains and tests both models per layout and seed; ``study/layout_study.md``
-ranks the layouts.  A rerun resumes.
+``cfs-design LAYOUTS.toml --episodes 100 --seeds 3 --noise-fF 0,1 --out study``
+runs the mechanics once per episode, each layout's readouts from the stored
+surfaces, and trains and tests both models per layout, noise level and seed;
+``study/layout_study.md`` ranks the layouts per noise level.  A rerun resumes
+(and trains only what it has not trained).
 """
 
 from __future__ import annotations
@@ -59,7 +60,8 @@ def design(
     layouts: Annotated[Path, typer.Argument(help="TOML file of [[layout]] tables (name, layers, per_layer, width_mm, height_mm).")],
     episodes: Annotated[int, typer.Option("--episodes", "-n", help="Episodes per family.")] = 100,
     seeds: Annotated[int, typer.Option(help="Training seeds per layout (the spread of the metrics).")] = 3,
-    noise_ff: Annotated[float, typer.Option("--noise-fF", help="rms measurement noise of the readouts, fF (0: none).")] = 0.0,
+    noise_ff: Annotated[str, typer.Option("--noise-fF", help="rms measurement noise levels of the readouts, fF, "
+                                           "comma-separated (0: none; '0,1' trains and ranks both).")] = "0",
     frames: Annotated[Optional[int], typer.Option(help="Frames per episode (default: the family's).")] = None,
     epochs: Annotated[Optional[int], typer.Option(help="Training epochs (default: the paper's).")] = None,
     scene: Annotated[str, typer.Option(help="Built-in box scene.")] = "arm",
@@ -91,7 +93,12 @@ def design(
         base = resolve_scene(None if config is not None else scene, config, level=level, es_level=es_level).scene
         for ly in lays:
             apply_layout(base, ly)
-        settings = StudySettings(episodes=episodes, frames=frames, seeds=seeds, noise_fF=noise_ff, epochs=epochs, seed=seed)
+        try:
+            noise_levels = tuple(float(v) for v in noise_ff.split(","))
+        except ValueError:
+            raise ValueError(f"--noise-fF: comma-separated numbers (rms, fF), got {noise_ff!r}") from None
+        settings = StudySettings(episodes=episodes, frames=frames, seeds=seeds, noise_fF=noise_levels, epochs=epochs,
+                                 seed=seed)
     except (ConfigError, ValueError) as err:
         fail(PROG, str(err))
     from cfsgen.gen_cli import _Bar

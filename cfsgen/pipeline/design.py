@@ -9,17 +9,21 @@ episodes and a list of :class:`~cfsgen.config.layout.Layout`:
    with the surface boundary elements (a batch with ``mechanics_from``:
    ``OUT/layouts/<name>``), merges and splits them by episode as the paper's
    datasets are split;
-3. per layout and seed, trains the force estimator (bending) and the
-   deformation classifier (bending against twist_bend), optionally under
-   measurement noise of a capacitance-to-digital converter (``noise_fF``
-   rms), and tests them;
-4. reports each layout's test metrics as mean and 95 % confidence interval
-   over the seeds (Student's t), beside the mechanics' time per episode and
-   that layout's electrostatics time per frame: ``layout_study.csv``,
-   ``layout_study.md`` and ``layout_study.png``.
+3. per layout, noise level and seed, trains the force estimator (bending)
+   and the deformation classifier (bending against twist_bend), each under
+   the measurement noise of a capacitance-to-digital converter at that level
+   (``noise_fF``, rms; 0 is none), and tests them;
+4. reports each layout's test metrics per noise level as mean and 95 %
+   confidence interval over the seeds (Student's t), ranked within the noise
+   level, beside the mechanics' time per episode and that layout's
+   electrostatics time per frame: ``layout_study.csv``, ``layout_study.md``
+   and ``layout_study.png``.
 
-Every step is a resumable batch (a rerun does only what is missing) on the
-same workers or Dask scheduler as ``cfs-gen``.
+Every step resumes: the simulations are resumable batches (a rerun does only
+what is missing) on the same workers or Dask scheduler as ``cfs-gen``, and a
+training whose run folder holds a finished run of the same configuration is
+read back, not repeated, so a study rerun with another noise level trains
+only that level.
 """
 
 from __future__ import annotations
@@ -48,7 +52,8 @@ class StudySettings:
     """What a layout study runs besides its layouts (every default is our choice).
 
     episodes : episodes per family; frames : frames per episode (None: the family's);
-    seeds : training seeds per layout; noise_fF : rms measurement noise, fF (0: none);
+    seeds : training seeds per layout; noise_fF : rms measurement noise levels, fF (0: none),
+    each trained and reported (a single number is one level);
     families : the force family first, then the family it is told apart from;
     epochs : training epochs (None: the paper's); seed : the sampling seed of the episodes.
     """
@@ -56,7 +61,7 @@ class StudySettings:
     episodes: int = 100
     frames: int | None = None
     seeds: int = 3
-    noise_fF: float = 0.0
+    noise_fF: tuple[float, ...] = (0.0,)
     families: tuple[str, str] = ("bending", "twist_bend")
     epochs: int | None = None
     seed: int = 0
@@ -65,8 +70,14 @@ class StudySettings:
         for name, v, lo in (("episodes", self.episodes, 3), ("seeds", self.seeds, 2)):
             if v < lo:
                 raise ValueError(f"{name}: at least {lo}, got {v} (a split by episode and a spread over seeds need them)")
-        if not (self.noise_fF >= 0 and math.isfinite(self.noise_fF)):
-            raise ValueError(f"noise_fF: a finite rms >= 0 fF, got {self.noise_fF}")
+        levels = self.noise_fF if isinstance(self.noise_fF, (tuple, list)) else (self.noise_fF,)
+        try:
+            levels = tuple(float(v) for v in levels)
+        except (TypeError, ValueError):
+            raise ValueError(f"noise_fF: numbers (rms, fF), got {self.noise_fF!r}") from None
+        if not levels or not all(v >= 0 and math.isfinite(v) for v in levels) or len(set(levels)) != len(levels):
+            raise ValueError(f"noise_fF: one or more distinct finite rms >= 0 fF, got {self.noise_fF!r}")
+        object.__setattr__(self, "noise_fF", levels)
 
 
 def confidence_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
@@ -128,16 +139,20 @@ def layout_study(base: Scene, layouts: Sequence[Layout], settings: StudySettings
                 raise BatchError(f"layout {ly.name}, {cfg.family}: {len(s.failed)} episode(s) failed: {s.failed}")
             merged.append(cfg.merged_path)
         split_b, split_t = store_splits(merged[0], merged[1], out / "layouts" / ly.name / "splits")
-        row = {"layout": ly.name, **ly.model_dump(exclude={"name"}), "readouts": ly.readouts,
-               "mechanics_s_per_episode": float(np.mean(list(mech_s.values()))),
-               "electrostatics_s_per_frame": _electrostatics_s(merged), "noise_fF": settings.noise_fF}
-        row.update(_train_seeds(split_b, split_t, settings, out / "layouts" / ly.name / "runs"))
-        rows.append(row)
-        log.info("layout %s: %s", ly.name, row)
-    rows.sort(key=lambda r: (r["force_mae_mean"], -r["accuracy_mean"]))
-    for rank, r in enumerate(rows, start=1):
-        r["rank"] = rank
-    write_json({"rows": rows, "settings": settings.__dict__ | {"families": list(settings.families)},
+        es_s = _electrostatics_s(merged)
+        for noise in settings.noise_fF:
+            row = {"layout": ly.name, **ly.model_dump(exclude={"name"}), "readouts": ly.readouts,
+                   "mechanics_s_per_episode": float(np.mean(list(mech_s.values()))),
+                   "electrostatics_s_per_frame": es_s, "noise_fF": noise}
+            row.update(_train_seeds(split_b, split_t, settings, noise, runs_folder(out, ly.name, noise)))
+            rows.append(row)
+            log.info("layout %s: %s", ly.name, row)
+    rows.sort(key=lambda r: (r["noise_fF"], r["force_mae_mean"], -r["accuracy_mean"]))
+    for noise in settings.noise_fF:
+        for rank, r in enumerate((r for r in rows if r["noise_fF"] == noise), start=1):
+            r["rank"] = rank
+    write_json({"rows": rows, "settings": settings.__dict__ | {"families": list(settings.families),
+                                                               "noise_fF": list(settings.noise_fF)},
                 "layouts": [ly.model_dump() for ly in layouts], "scene": base.model_dump(mode="json")},
                out / "layout_study.json", strict=True)
     atomic_write_text(out / "layout_study.csv", _csv(rows))
@@ -165,25 +180,59 @@ def _electrostatics_s(paths) -> float:
     return float(np.median(np.concatenate(times)))
 
 
-def _train_seeds(bending: Path, twist: Path, st: StudySettings, runs: Path) -> dict:
-    """Test metrics of both models over ``st.seeds`` training seeds: mean and 95 % interval half-width."""
+def runs_folder(out: Path, layout: str, noise_fF: float) -> Path:
+    """Where a layout's trained runs at one noise level live: ``OUT/layouts/<layout>/runs/noise<X>fF``."""
+    return Path(out) / "layouts" / layout / "runs" / f"noise{noise_fF:g}fF"
+
+
+def _finished_metrics(folder: Path, cfg) -> dict | None:
+    """The stored metrics of ``folder`` if it holds a finished run of exactly ``cfg``, else None.
+
+    :func:`~cfsgen.train.run.save_run` writes a folder file by file, each atomically, the test
+    predictions last: with them present, a stored configuration equal to ``cfg`` means the run
+    finished.
+    """
+    try:
+        stored = json.loads((folder / "config.json").read_text())["train"]
+        metrics = json.loads((folder / "metrics.json").read_text())
+    except (OSError, ValueError, KeyError):
+        return None
+    if not (folder / "predictions_test.npz").is_file():
+        return None
+    return metrics if stored == cfg.model_dump(mode="json") else None
+
+
+def _train_seeds(bending: Path, twist: Path, st: StudySettings, noise_fF: float, runs: Path) -> dict:
+    """Test metrics of both models over ``st.seeds`` training seeds at one noise level.
+
+    Mean and 95 % interval half-width of each metric; a seed already trained with the same
+    configuration (a resumed study) is read back from its run folder.
+    """
     from cfsgen.train.config import classify_config, force_config
     from cfsgen.train.noise import MeasurementNoise
     from cfsgen.train.run import save_run, train_task
 
-    noise = MeasurementNoise(std_fF=st.noise_fF)
+    noise = MeasurementNoise(std_fF=noise_fF)
     extra = {} if st.epochs is None else {"epochs": st.epochs}
     # the paper's classifier reads frames 15..40; an episode shorter than that gives it every frame
     classify_frames = {} if st.frames is None or st.frames >= 40 else {"frames": None}
     mae, acc, auc = [], [], []
     for seed in range(st.seeds):
-        f = train_task([bending], force_config(seed=seed, noise=noise, **extra))
-        c = train_task([bending, twist], classify_config(seed=seed, noise=noise, **extra, **classify_frames))
-        save_run(f, runs / f"force_seed{seed}", make_figures=False)
-        save_run(c, runs / f"classify_seed{seed}", make_figures=False)
-        mae.append(f.metrics["test"]["mae"])
-        acc.append(c.metrics["test"]["accuracy"])
-        auc.append(c.metrics["test"]["roc_auc"])
+        tests = {}
+        for task, cfg, data in (("force", force_config(seed=seed, noise=noise, **extra), [bending]),
+                                ("classify", classify_config(seed=seed, noise=noise, **extra, **classify_frames),
+                                 [bending, twist])):
+            folder = runs / f"{task}_seed{seed}"
+            metrics = _finished_metrics(folder, cfg)
+            if metrics is None:
+                run = train_task(data, cfg)
+                save_run(run, folder, make_figures=False)
+                metrics = run.metrics
+            # a stored NaN (an undefined AUC: one class in a tiny test split) reads back as null
+            tests[task] = {k: float("nan") if v is None else v for k, v in metrics["test"].items()}
+        mae.append(tests["force"]["mae"])
+        acc.append(tests["classify"]["accuracy"])
+        auc.append(tests["classify"]["roc_auc"])
     out = {}
     for name, vals in (("force_mae", mae), ("accuracy", acc), ("roc_auc", auc)):
         m, h = confidence_interval(vals)
@@ -192,13 +241,13 @@ def _train_seeds(bending: Path, twist: Path, st: StudySettings, runs: Path) -> d
 
 
 def study_table(rows: Sequence[dict]) -> str:
-    """The study as a Markdown table, best layout first (mean +- 95 % interval over the seeds)."""
-    lines = ["| rank | layout | layers x electrodes | electrode (mm) | readouts | force MAE (N) | accuracy (%) "
-             "| ROC AUC | electrostatics (s/frame) | mechanics (s/episode) |",
-             "|---:|---|---|---|---:|---|---|---|---:|---:|"]
+    """The study as a Markdown table: per noise level, best layout first (mean +- 95 % interval over the seeds)."""
+    lines = ["| noise (fF rms) | rank | layout | layers x electrodes | electrode (mm) | readouts | force MAE (N) "
+             "| accuracy (%) | ROC AUC | electrostatics (s/frame) | mechanics (s/episode) |",
+             "|---:|---:|---|---|---|---:|---|---|---|---:|---:|"]
     for r in rows:
         lines.append(
-            f"| {r['rank']} | {r['layout']} | {r['layers']} x {r['per_layer']} | {r['width_mm']:g} x {r['height_mm']:g} "
+            f"| {r['noise_fF']:g} | {r['rank']} | {r['layout']} | {r['layers']} x {r['per_layer']} | {r['width_mm']:g} x {r['height_mm']:g} "
             f"| {r['readouts']} | {r['force_mae_mean']:.3f} +- {r['force_mae_ci95']:.3f} "
             f"| {100 * r['accuracy_mean']:.2f} +- {100 * r['accuracy_ci95']:.2f} | {r['roc_auc_mean']:.4f} +- {r['roc_auc_ci95']:.4f} "
             f"| {r['electrostatics_s_per_frame']:.2f} | {r['mechanics_s_per_episode']:.1f} |")
@@ -216,7 +265,10 @@ def _csv(rows: Sequence[dict]) -> str:
 
 
 def _figure(rows: Sequence[dict], path: Path) -> None:
-    """Force MAE and accuracy per layout with their 95 % intervals (a PNG, written atomically)."""
+    """Force MAE and accuracy per layout with their 95 % intervals, a bar per noise level (a PNG, atomic).
+
+    Layouts are in the order of the first noise level's ranking.
+    """
     try:
         import matplotlib
 
@@ -227,15 +279,25 @@ def _figure(rows: Sequence[dict], path: Path) -> None:
         return
     from cfsgen.io import save_png
 
-    names = [r["layout"] for r in rows]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), constrained_layout=True)
-    x = np.arange(len(rows))
-    axes[0].bar(x, [r["force_mae_mean"] for r in rows], yerr=[r["force_mae_ci95"] for r in rows], capsize=3)
+    levels = sorted({r["noise_fF"] for r in rows})
+    names = [r["layout"] for r in rows if r["noise_fF"] == levels[0]]
+    by = {(r["layout"], r["noise_fF"]): r for r in rows}
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), constrained_layout=True)
+    x = np.arange(len(names))
+    width = 0.8 / len(levels)
+    for k, noise in enumerate(levels):
+        sel = [by[(n, noise)] for n in names]
+        dx = (k - (len(levels) - 1) / 2) * width
+        label = "no noise" if noise == 0 else f"{noise:g} fF rms"
+        axes[0].bar(x + dx, [r["force_mae_mean"] for r in sel], width, yerr=[r["force_mae_ci95"] for r in sel],
+                    capsize=3, label=label)
+        axes[1].bar(x + dx, [100 * r["accuracy_mean"] for r in sel], width,
+                    yerr=[100 * r["accuracy_ci95"] for r in sel], capsize=3, label=label)
     axes[0].set_ylabel("force MAE (N)")
-    axes[1].bar(x, [100 * r["accuracy_mean"] for r in rows], yerr=[100 * r["accuracy_ci95"] for r in rows], capsize=3)
     axes[1].set_ylabel("classification accuracy (%)")
     for ax in axes:
         ax.set_xticks(x, names, rotation=30, ha="right")
-    noise = rows[0]["noise_fF"]
-    fig.suptitle(f"layouts, best first (mean and 95 % interval over seeds; noise {noise:g} fF rms)")
+    if len(levels) > 1:
+        axes[0].legend(fontsize=8)
+    fig.suptitle("layouts, best first (mean and 95 % interval over training seeds)")
     save_png(fig, path)

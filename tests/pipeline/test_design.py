@@ -49,25 +49,35 @@ def test_confidence_interval_is_students():
 def test_settings_are_checked_before_any_work():
     with pytest.raises(ValueError, match="seeds"):
         StudySettings(seeds=1)
-    with pytest.raises(ValueError, match="noise_fF"):
-        StudySettings(noise_fF=float("nan"))
+    for bad in (float("nan"), -1.0, (0.0, 0.0), (), ("x",)):
+        with pytest.raises(ValueError, match="noise_fF"):
+            StudySettings(noise_fF=bad)
+    assert StudySettings(noise_fF=1).noise_fF == (1.0,) and StudySettings(noise_fF=[0, 1]).noise_fF == (0.0, 1.0)
 
 
 @pytest.mark.slow
 def test_a_small_study_end_to_end(tmp_path):
-    """Two layouts, 4 + 4 episodes of 3 frames, 2 seeds of 2 epochs: the mechanics once, a report per layout."""
+    """Two layouts, 4 + 4 episodes of 3 frames, two noise levels, 2 seeds of 2 epochs: the mechanics once,
+    a ranking per noise level; a rerun simulates and trains nothing again."""
     base = builtin_scene("arm").model_copy(update={"discretisation": Discretisation(level=0, electrostatics_level="surface")})
     layouts = [Layout(name="paper", layers=4, per_layer=4, width_mm=30, height_mm=105),
                Layout(name="two-layers", layers=2, per_layer=4, width_mm=30, height_mm=105)]
-    st = StudySettings(episodes=4, frames=3, seeds=2, epochs=2)
+    st = StudySettings(episodes=4, frames=3, seeds=2, epochs=2, noise_fF=(0.0, 1.0))
     rows = layout_study(base, layouts, st, tmp_path)
-    assert [r["rank"] for r in rows] == [1, 2] and {r["layout"] for r in rows} == {"paper", "two-layers"}
+    assert [(r["noise_fF"], r["rank"]) for r in rows] == [(0.0, 1), (0.0, 2), (1.0, 1), (1.0, 2)]
+    assert {r["layout"] for r in rows} == {"paper", "two-layers"}
+    lines = (tmp_path / "layout_study.md").read_text().splitlines()
+    assert [ln.split("|")[1].strip() for ln in lines[2:]] == ["0", "0", "1", "1"]  # a row per layout and noise level
     for name in ("layout_study.csv", "layout_study.md", "layout_study.json", "layout_study.png"):
         assert (tmp_path / name).is_file()
     shards = sorted((tmp_path / "mechanics").rglob("episode_*.nc"))
     assert len(shards) == 8  # the mechanics ran once per episode, for both layouts
-    again = layout_study(base, layouts, st, tmp_path)  # resumes: no batch reruns
+    models = sorted((tmp_path / "layouts").rglob("model.pt"))
+    assert len(models) == 2 * 2 * 2 * 2  # layouts x noise levels x seeds x tasks
+    stamps = [m.stat().st_mtime_ns for m in models]
+    again = layout_study(base, layouts, st, tmp_path)  # resumes: no batch reruns, no training again
     assert [r["force_mae_mean"] for r in again] == [r["force_mae_mean"] for r in rows]
+    assert [m.stat().st_mtime_ns for m in models] == stamps
 
 
 @pytest.mark.parametrize("text, args, says", [
@@ -76,6 +86,8 @@ def test_a_small_study_end_to_end(tmp_path):
     ("layers = 4\n", [], "no [[layout]] tables"),
     ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--es-level", "h20"], "--es-level"),
     ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--seeds", "1"], "seeds"),
+    ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--noise-fF", "0,x"], "--noise-fF"),
+    ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--noise-fF", "1,1"], "noise_fF"),
 ])
 def test_cfs_design_refuses_bad_input_before_any_work(tmp_path, text, args, says):
     from typer.testing import CliRunner
