@@ -69,6 +69,8 @@ def design(
     level: Annotated[Optional[int], typer.Option(help="Mechanics discretisation level.")] = None,
     es_level: Annotated[str, typer.Option(help="Surface electrostatics level: surface-lean, surface, surface-x2, surface-x4.")] = "surface",
     seed: Annotated[int, typer.Option(help="Sampling seed of the episodes.")] = 0,
+    rest_anchor: Annotated[str, typer.Option(help="The layouts' rest anchor: none (default: the models standardise "
+                                             "each readout, so an anchor cannot change them), extrapolated, bem.")] = "none",
     out: Annotated[Path, typer.Option(help="Study folder.")] = Path("study"),
     workers: Annotated[int, typer.Option(help="Local worker processes.")] = 1,
     scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address (instead of local workers).")] = None,
@@ -98,7 +100,7 @@ def design(
         except ValueError:
             raise ValueError(f"--noise-fF: comma-separated numbers (rms, fF), got {noise_ff!r}") from None
         settings = StudySettings(episodes=episodes, frames=frames, seeds=seeds, noise_fF=noise_levels, epochs=epochs,
-                                 seed=seed)
+                                 seed=seed, rest_anchor=rest_anchor)
     except (ConfigError, ValueError) as err:
         fail(PROG, str(err))
     from cfsgen.gen_cli import _Bar

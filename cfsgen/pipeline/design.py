@@ -55,7 +55,15 @@ class StudySettings:
     seeds : training seeds per layout; noise_fF : rms measurement noise levels, fF (0: none),
     each trained and reported (a single number is one level);
     families : the force family first, then the family it is told apart from;
-    epochs : training epochs (None: the paper's); seed : the sampling seed of the episodes.
+    epochs : training epochs (None: the paper's); seed : the sampling seed of the episodes;
+    rest_anchor : the layouts' ``discretisation.rest_anchor`` (None: the base scene's).
+
+    ``rest_anchor`` is ``"none"`` by default (our choice): an anchor multiplies each readout by
+    a constant, which the models' standardisation of every input removes, so it cannot change
+    a model without noise (and with noise it changes the signal-to-noise ratio by the anchor's
+    correction, about 1 %). Yet a new layout's extrapolated anchor costs three rest solves up
+    to the x4 panels: 463 s and 14.8 GB per process for 20 mm electrodes (measured), more than
+    its 8,000 frames, and for 6 electrodes per layer beyond the memory of a laptop.
     """
 
     episodes: int = 100
@@ -65,6 +73,7 @@ class StudySettings:
     families: tuple[str, str] = ("bending", "twist_bend")
     epochs: int | None = None
     seed: int = 0
+    rest_anchor: str | None = "none"
 
     def __post_init__(self):
         for name, v, lo in (("episodes", self.episodes, 3), ("seeds", self.seeds, 2)):
@@ -78,6 +87,8 @@ class StudySettings:
         if not levels or not all(v >= 0 and math.isfinite(v) for v in levels) or len(set(levels)) != len(levels):
             raise ValueError(f"noise_fF: one or more distinct finite rms >= 0 fF, got {self.noise_fF!r}")
         object.__setattr__(self, "noise_fF", levels)
+        if self.rest_anchor not in (None, "none", "extrapolated", "bem"):
+            raise ValueError(f"rest_anchor: 'none', 'extrapolated', 'bem' or None, got {self.rest_anchor!r}")
 
 
 def confidence_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
@@ -102,6 +113,9 @@ def _layout_batches(base: Scene, layout: Layout, st: StudySettings, out: Path):
     from cfsgen.pipeline.batch import BatchConfig
 
     scene = apply_layout(base, layout)
+    if st.rest_anchor is not None:
+        d = scene.discretisation.model_copy(update={"rest_anchor": st.rest_anchor})
+        scene = scene.model_copy(update={"discretisation": d})
     return [BatchConfig(scene=scene, family=f, episodes=st.episodes, out=out / "layouts" / layout.name, seed=st.seed,
                         frames=st.frames, mechanics_from=out / "mechanics") for f in st.families]
 

@@ -53,6 +53,8 @@ def test_settings_are_checked_before_any_work():
         with pytest.raises(ValueError, match="noise_fF"):
             StudySettings(noise_fF=bad)
     assert StudySettings(noise_fF=1).noise_fF == (1.0,) and StudySettings(noise_fF=[0, 1]).noise_fF == (0.0, 1.0)
+    with pytest.raises(ValueError, match="rest_anchor"):
+        StudySettings(rest_anchor="bogus")
 
 
 @pytest.mark.slow
