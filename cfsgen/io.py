@@ -188,6 +188,11 @@ def cached_array(path: str | Path, compute, use_cache: bool = True):
     atomically; an unreadable one is recomputed (with a warning).  Without a
     file, the value shipped with the package under the file's name is used
     (:mod:`cfsgen.anchors`: the built-in scenes' rest readouts).
+
+    Processes that miss the same entry at once compute it once: the first holds an
+    exclusive ``flock`` on ``PATH.lock`` while it computes, the others wait for it and
+    read its file.  (A new layout's rest anchor is a dense solve of up to 15 GB: two
+    workers computing it side by side were killed for memory.)
     """
     import logging
 
@@ -207,8 +212,17 @@ def cached_array(path: str | Path, compute, use_cache: bool = True):
         C = shipped(path.name)
         if C is not None:
             return C
-    C, datasets, attrs = compute()
-    if use_cache:
+    if not use_cache:
+        return compute()[0]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with _exclusive(path.with_name(path.name + ".lock")):
+        if path.exists():  # computed by another process while this one waited
+            try:
+                with h5py.File(path, "r") as f:
+                    return np.asarray(f["C"])
+            except (OSError, KeyError):
+                pass
+        C, datasets, attrs = compute()
         with atomic_path(path, suffix=".h5") as tmp, h5py.File(tmp, "w") as f:
             f["C"] = C
             f["C"].attrs["units"] = "F"
@@ -216,3 +230,17 @@ def cached_array(path: str | Path, compute, use_cache: bool = True):
                 f[k] = v
             f.attrs.update(attrs)
     return C
+
+
+@contextmanager
+def _exclusive(lock: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on the file ``lock`` (blocking; the kernel drops it if the holder dies)."""
+    import fcntl
+
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)

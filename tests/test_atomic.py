@@ -147,3 +147,32 @@ def test_a_shard_that_does_not_read_back_is_not_published(tmp_path, monkeypatch)
     monkeypatch.undo()
     assert shards.file_sha256(path) == digest  # the earlier shard, byte for byte
     assert _temporaries(tmp_path) == []
+
+
+_CACHE_WORKER = """
+import sys, time
+import numpy as np
+from cfsgen.io import cached_array
+
+path, log = sys.argv[1], sys.argv[2]
+
+def compute():
+    with open(log, "a") as f:
+        f.write("computed\\n")
+    time.sleep(1.0)  # long enough for the other process to miss the cache too
+    return np.arange(3.0), {}, {}
+
+print(cached_array(path, compute).tolist())
+"""
+
+
+def test_processes_that_miss_one_cache_entry_at_once_compute_it_once(tmp_path):
+    """Two processes asking for the same uncached entry together: one computes, the other waits and reads."""
+    path, log = tmp_path / "cache" / "crest-x.h5", tmp_path / "calls.txt"
+    procs = [subprocess.Popen([sys.executable, "-c", _CACHE_WORKER, str(path), str(log)], stdout=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=120)[0].strip() for p in procs]
+    assert [p.returncode for p in procs] == [0, 0]
+    assert outs == ["[0.0, 1.0, 2.0]"] * 2
+    assert log.read_text().splitlines() == ["computed"]
+    assert not _temporaries(path.parent)
