@@ -70,7 +70,8 @@ def design(
     es_level: Annotated[str, typer.Option(help="Surface electrostatics level: surface-lean, surface, surface-x2, surface-x4.")] = "surface",
     seed: Annotated[int, typer.Option(help="Sampling seed of the episodes.")] = 0,
     rest_anchor: Annotated[str, typer.Option(help="The layouts' rest anchor: none (default: the models standardise "
-                                             "each readout, so an anchor cannot change them), extrapolated, bem.")] = "none",
+                                             "each readout, so without noise an anchor cannot change them), "
+                                             "extrapolated, bem, or scene (the scene's own).")] = "none",
     out: Annotated[Path, typer.Option(help="Study folder.")] = Path("study"),
     workers: Annotated[int, typer.Option(help="Local worker processes.")] = 1,
     scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address (instead of local workers).")] = None,
@@ -99,10 +100,16 @@ def design(
             noise_levels = tuple(float(v) for v in noise_ff.split(","))
         except ValueError:
             raise ValueError(f"--noise-fF: comma-separated numbers (rms, fF), got {noise_ff!r}") from None
+        if rest_anchor not in ("none", "extrapolated", "bem", "scene"):
+            raise ValueError(f"--rest-anchor: none, extrapolated, bem or scene, got {rest_anchor!r}")
         settings = StudySettings(episodes=episodes, frames=frames, seeds=seeds, noise_fF=noise_levels, epochs=epochs,
-                                 seed=seed, rest_anchor=rest_anchor)
+                                 seed=seed, rest_anchor=None if rest_anchor == "scene" else rest_anchor)
     except (ConfigError, ValueError) as err:
-        fail(PROG, str(err))
+        msg = str(err)
+        for field, flag in (("noise_fF:", "--noise-fF:"), ("seeds:", "--seeds:"), ("episodes:", "--episodes:")):
+            if msg.startswith(field):  # the settings name their field; on the command line it is the flag
+                msg = flag + msg[len(field):]
+        fail(PROG, msg)
     from cfsgen.gen_cli import _Bar
 
     bar = _Bar("cfs-design", quiet)

@@ -234,13 +234,33 @@ def cached_array(path: str | Path, compute, use_cache: bool = True):
 
 @contextmanager
 def _exclusive(lock: Path) -> Iterator[None]:
-    """Hold an exclusive ``flock`` on the file ``lock`` (blocking; the kernel drops it if the holder dies)."""
-    import fcntl
+    """Hold an exclusive ``flock`` on the file ``lock`` (blocking; the kernel drops it if the holder dies).
 
-    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    Where the lock cannot be had (a file system without ``flock``, such as NFS mounted
+    ``nolock``, or another user's lock file) it is skipped with a warning: at worst two
+    processes compute the same entry, as they did before the lock.
+    """
+    import errno
+    import fcntl
+    import logging
+
+    log = logging.getLogger(__name__)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        fd = os.open(lock, os.O_RDONLY | os.O_CREAT, 0o666)  # flock needs no write access
+    except OSError as err:
+        log.warning("cannot open the cache lock %s (%s); computing without it", lock, err)
+        yield
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log.info("waiting for another process computing %s", lock.with_suffix(""))
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError as err:
+            if err.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+                raise
+            log.warning("no flock on %s (%s); computing without it", lock, err)
         yield
     finally:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
+        os.close(fd)  # closing drops the lock

@@ -150,16 +150,20 @@ def test_a_shard_that_does_not_read_back_is_not_published(tmp_path, monkeypatch)
 
 
 _CACHE_WORKER = """
-import sys, time
+import pathlib, sys, time
 import numpy as np
 from cfsgen.io import cached_array
 
-path, log = sys.argv[1], sys.argv[2]
+path, log, me, other = sys.argv[1:5]
+pathlib.Path(me).touch()  # this process is about to miss the cache
 
 def compute():
     with open(log, "a") as f:
         f.write("computed\\n")
-    time.sleep(1.0)  # long enough for the other process to miss the cache too
+    t0 = time.time()  # hold on until the other process has missed the cache too
+    while not pathlib.Path(other).exists() and time.time() - t0 < 60:
+        time.sleep(0.05)
+    time.sleep(0.5)  # and is waiting for the lock (without it: computing)
     return np.arange(3.0), {}, {}
 
 print(cached_array(path, compute).tolist())
@@ -169,8 +173,12 @@ print(cached_array(path, compute).tolist())
 def test_processes_that_miss_one_cache_entry_at_once_compute_it_once(tmp_path):
     """Two processes asking for the same uncached entry together: one computes, the other waits and reads."""
     path, log = tmp_path / "cache" / "crest-x.h5", tmp_path / "calls.txt"
-    procs = [subprocess.Popen([sys.executable, "-c", _CACHE_WORKER, str(path), str(log)], stdout=subprocess.PIPE,
-                              text=True) for _ in range(2)]
+    from tests.conftest import subprocess_env
+
+    started = [tmp_path / "a.started", tmp_path / "b.started"]
+    procs = [subprocess.Popen([sys.executable, "-c", _CACHE_WORKER, str(path), str(log), str(started[k]),
+                               str(started[1 - k])], stdout=subprocess.PIPE, text=True, env=subprocess_env())
+             for k in range(2)]
     outs = [p.communicate(timeout=120)[0].strip() for p in procs]
     assert [p.returncode for p in procs] == [0, 0]
     assert outs == ["[0.0, 1.0, 2.0]"] * 2

@@ -10,7 +10,10 @@ import pytest
 
 from tests.conftest import REPO, needs_checkout
 
-pytest.importorskip("gmsh")
+try:  # the gmsh wheel needs a few X and GL libraries even without a display: without them, OSError
+    import gmsh  # noqa: F401
+except (ImportError, OSError) as err:
+    pytest.skip(f"gmsh does not import here ({err})", allow_module_level=True)
 
 SCRIPT = REPO / "docs" / "tutorial_trunk.py"
 
@@ -66,6 +69,11 @@ def test_the_tutorial_commands_simulate_generate_and_train(tmp_path):
     with xr.open_dataset(nc) as ds:
         c = ds["calibrated"].values
     assert c.shape == (3, 24) and np.all(np.isfinite(c)) and np.abs(c[-1]).max() > 1e-3  # the bent trunk's readouts moved
+    from cfsgen.plots.cli import plot_app
+
+    res = runner.invoke(plot_app, [str(nc), "--out", str(tmp_path / "plots")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "plots" / "trunk-bending-deformed.png").is_file()  # electrodes from the file's face groups
     data = tmp_path / "data"
     res = runner.invoke(gen_app, ["--config", str(config), "--episodes", "3", "--frames", "3", "--out", str(data), "--quiet"])
     assert res.exit_code == 0, res.output

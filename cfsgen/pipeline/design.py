@@ -21,9 +21,10 @@ episodes and a list of :class:`~cfsgen.config.layout.Layout`:
 
 Every step resumes: the simulations are resumable batches (a rerun does only
 what is missing) on the same workers or Dask scheduler as ``cfs-gen``, and a
-training whose run folder holds a finished run of the same configuration is
-read back, not repeated, so a study rerun with another noise level trains
-only that level.
+training whose run folder holds a finished run of the same training
+configuration on the same data (the values of its split files) is read back,
+not repeated, so a study rerun with another noise level trains only that
+level, and one with other episodes or electrodes trains everything again.
 """
 
 from __future__ import annotations
@@ -60,8 +61,8 @@ class StudySettings:
 
     ``rest_anchor`` is ``"none"`` by default (our choice): an anchor multiplies each readout by
     a constant, which the models' standardisation of every input removes, so it cannot change
-    a model without noise (and with noise it changes the signal-to-noise ratio by the anchor's
-    correction, about 1 %). Yet a new layout's extrapolated anchor costs three rest solves up
+    a model trained without noise (under noise it changes the signal-to-noise ratio by the
+    anchor's correction, about 1 %). Yet a new layout's extrapolated anchor costs three rest solves up
     to the x4 panels: 463 s and 14.8 GB per process for 20 mm electrodes (measured), more than
     its 8,000 frames, and for 6 electrodes per layer beyond the memory of a laptop.
     """
@@ -84,8 +85,11 @@ class StudySettings:
             levels = tuple(float(v) for v in levels)
         except (TypeError, ValueError):
             raise ValueError(f"noise_fF: numbers (rms, fF), got {self.noise_fF!r}") from None
-        if not levels or not all(v >= 0 and math.isfinite(v) for v in levels) or len(set(levels)) != len(levels):
-            raise ValueError(f"noise_fF: one or more distinct finite rms >= 0 fF, got {self.noise_fF!r}")
+        levels = tuple(v + 0.0 for v in levels)  # -0.0 is 0.0
+        if not levels or not all(v >= 0 and math.isfinite(v) for v in levels):
+            raise ValueError(f"noise_fF: one or more finite rms >= 0 fF, got {self.noise_fF!r}")
+        if len({f"{v:g}" for v in levels}) != len(levels):  # each level has its own runs folder
+            raise ValueError(f"noise_fF: levels must differ in their first 6 significant digits, got {self.noise_fF!r}")
         object.__setattr__(self, "noise_fF", levels)
         if self.rest_anchor not in (None, "none", "extrapolated", "bem"):
             raise ValueError(f"rest_anchor: 'none', 'extrapolated', 'bem' or None, got {self.rest_anchor!r}")
@@ -199,28 +203,53 @@ def runs_folder(out: Path, layout: str, noise_fF: float) -> Path:
     return Path(out) / "layouts" / layout / "runs" / f"noise{noise_fF:g}fF"
 
 
-def _finished_metrics(folder: Path, cfg) -> dict | None:
-    """The stored metrics of ``folder`` if it holds a finished run of exactly ``cfg``, else None.
+#: written last into a study's run folder: the training configuration and the data it was trained on
+RUN_MARKER = "study_run.json"
 
-    :func:`~cfsgen.train.run.save_run` writes a folder file by file, each atomically, the test
-    predictions last: with them present, a stored configuration equal to ``cfg`` means the run
-    finished.
+
+def data_digest(paths: Sequence[Path]) -> str:
+    """A digest of the contents of merged split files (every variable's name, dimensions and values).
+
+    A digest of the values, not the file bytes: a rerun that writes the same splits again gives
+    the same digest, a changed readout, episode count or split gives another.
+    """
+    import hashlib
+
+    import xarray as xr
+
+    h = hashlib.sha256()
+    for p in paths:
+        with xr.open_dataset(p) as ds:
+            for name in sorted(map(str, ds.variables)):
+                v = ds[name]
+                h.update(f"{name}{v.dims}{v.dtype}".encode())
+                vals = np.asarray(v.values)
+                h.update(vals.tobytes() if vals.dtype.kind in "biuf" else str(vals.tolist()).encode())
+    return h.hexdigest()[:16]
+
+
+def _finished_metrics(folder: Path, key: dict) -> dict | None:
+    """The stored metrics of ``folder`` if it holds a finished run of exactly ``key``, else None.
+
+    ``key`` is the training configuration and the data digest; :data:`RUN_MARKER` holds the
+    finished run's and is written after every file of the run (and removed before a run is
+    written again), so a run killed part way is never read back.
     """
     try:
-        stored = json.loads((folder / "config.json").read_text())["train"]
+        marker = json.loads((folder / RUN_MARKER).read_text())
         metrics = json.loads((folder / "metrics.json").read_text())
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError):
         return None
-    if not (folder / "predictions_test.npz").is_file():
+    if not isinstance(marker, dict) or not isinstance(metrics, dict) or not isinstance(metrics.get("test"), dict):
         return None
-    return metrics if stored == cfg.model_dump(mode="json") else None
+    return metrics if marker == key else None
 
 
 def _train_seeds(bending: Path, twist: Path, st: StudySettings, noise_fF: float, runs: Path) -> dict:
     """Test metrics of both models over ``st.seeds`` training seeds at one noise level.
 
     Mean and 95 % interval half-width of each metric; a seed already trained with the same
-    configuration (a resumed study) is read back from its run folder.
+    configuration on the same data (a resumed study) is read back from its run folder.
     """
     from cfsgen.train.config import classify_config, force_config
     from cfsgen.train.noise import MeasurementNoise
@@ -230,6 +259,9 @@ def _train_seeds(bending: Path, twist: Path, st: StudySettings, noise_fF: float,
     extra = {} if st.epochs is None else {"epochs": st.epochs}
     # the paper's classifier reads frames 15..40; an episode shorter than that gives it every frame
     classify_frames = {} if st.frames is None or st.frames >= 40 else {"frames": None}
+    from cfsgen.io import write_json
+
+    digest = {"force": data_digest([bending]), "classify": data_digest([bending, twist])}
     mae, acc, auc = [], [], []
     for seed in range(st.seeds):
         tests = {}
@@ -237,10 +269,13 @@ def _train_seeds(bending: Path, twist: Path, st: StudySettings, noise_fF: float,
                                 ("classify", classify_config(seed=seed, noise=noise, **extra, **classify_frames),
                                  [bending, twist])):
             folder = runs / f"{task}_seed{seed}"
-            metrics = _finished_metrics(folder, cfg)
+            key = {"train": cfg.model_dump(mode="json"), "data": digest[task]}
+            metrics = _finished_metrics(folder, key)
             if metrics is None:
+                (folder / RUN_MARKER).unlink(missing_ok=True)  # the folder is about to hold another run
                 run = train_task(data, cfg)
                 save_run(run, folder, make_figures=False)
+                write_json(key, folder / RUN_MARKER, strict=True)
                 metrics = run.metrics
             # a stored NaN (an undefined AUC: one class in a tiny test split) reads back as null
             tests[task] = {k: float("nan") if v is None else v for k, v in metrics["test"].items()}

@@ -85,8 +85,10 @@ def plot_deformed(ds: xr.Dataset, path: Path, frames: list[int] | None = None) -
     frames = frames or sorted({0, n_frames // 3, 2 * n_frames // 3, n_frames})
     outer = mech.body.boundaries["outer"]
     quads = mesh.facets[:, outer].T  # vertex numbers (skfem: Q2 nodes start with the vertices)
-    # electrodes as sampled rectangles on their faces
+    # electrodes as sampled rectangles on their faces; a body from a mesh file has its electrodes as face
+    # groups instead, drawn as the outlines of those faces (the corners of their 9-node patches)
     elec_pts = electrode_outlines(scene)
+    elec_faces = [] if scene.electrodes else _electrode_faces(scene, mech)
     fig = plt.figure(figsize=(4.0 * len(frames), 5.0))
     colors = plt.get_cmap("tab10")
     lim_lo, lim_hi = None, None
@@ -102,6 +104,9 @@ def plot_deformed(ds: xr.Dataset, path: Path, frames: list[int] | None = None) -
             xe = 1e3 * (P + d)
             layer = next(i for i, L in enumerate(scene.layers) if k + 1 in L) if scene.layers else 0
             ax.plot(*xe, color=colors(layer % 10), lw=1.5)
+        for e, corners in elec_faces:
+            layer = next((i for i, L in enumerate(scene.layers) if e + 1 in L), 0)
+            ax.plot(*x[np.r_[corners, corners[0]]].T, color=colors(layer % 10), lw=1.5)
         lo, hi = x.min(axis=0), x.max(axis=0)
         lim_lo = lo if lim_lo is None else np.minimum(lim_lo, lo)
         lim_hi = hi if lim_hi is None else np.maximum(lim_hi, hi)
@@ -119,6 +124,18 @@ def plot_deformed(ds: xr.Dataset, path: Path, frames: list[int] | None = None) -
     fig.suptitle(f"{ds.attrs['scene']} / {ds.attrs['family']}: deformed body, electrodes coloured by layer")
     fig.tight_layout()
     return save_png(fig, path, dpi=110)
+
+
+def _electrode_faces(scene, mech) -> list[tuple[int, np.ndarray]]:
+    """Per electrode face of a body from a mesh file: (electrode, 0-based; its 4 corner nodes in cyclic order)."""
+    from cfsgen.solvers.bem.surface.patches import mechanics_patches
+
+    patches = mechanics_patches(scene, mech)
+    out = []
+    for k, rects in enumerate(patches.electrodes):
+        for e, *_ in rects:  # a file's electrode covers whole faces
+            out.append((int(e), patches.node_index[k][[0, 2, 8, 6]]))
+    return out
 
 
 def electrode_outlines(scene, n: int = 12) -> list[np.ndarray]:

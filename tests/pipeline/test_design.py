@@ -80,6 +80,11 @@ def test_a_small_study_end_to_end(tmp_path):
     again = layout_study(base, layouts, st, tmp_path)  # resumes: no batch reruns, no training again
     assert [r["force_mae_mean"] for r in again] == [r["force_mae_mean"] for r in rows]
     assert [m.stat().st_mtime_ns for m in models] == stamps
+    # other data (one more episode per family) trains again, never reads back the old runs
+    more = StudySettings(episodes=5, frames=3, seeds=2, epochs=2, noise_fF=(0.0,))
+    layout_study(base, layouts[:1], more, tmp_path)
+    retrained = sorted((tmp_path / "layouts" / "paper" / "runs" / "noise0fF").rglob("model.pt"))
+    assert len(retrained) == 4 and all(m.stat().st_mtime_ns not in stamps for m in retrained)
 
 
 @pytest.mark.parametrize("text, args, says", [
@@ -89,7 +94,8 @@ def test_a_small_study_end_to_end(tmp_path):
     ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--es-level", "h20"], "--es-level"),
     ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--seeds", "1"], "seeds"),
     ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--noise-fF", "0,x"], "--noise-fF"),
-    ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--noise-fF", "1,1"], "noise_fF"),
+    ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--noise-fF", "1,1"], "--noise-fF: levels must differ"),
+    ("[[layout]]\nname = 'a'\nlayers = 4\nper_layer = 4\nwidth_mm = 30\nheight_mm = 105\n", ["--rest-anchor", "x"], "--rest-anchor"),
 ])
 def test_cfs_design_refuses_bad_input_before_any_work(tmp_path, text, args, says):
     from typer.testing import CliRunner
