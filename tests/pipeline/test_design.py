@@ -115,7 +115,10 @@ def test_the_shipped_layouts_all_fit_the_arm():
     from cfsgen.design_cli import read_layouts
 
     lays = read_layouts(REPO / "configs" / "layouts-arm.toml")
-    assert len(lays) >= 6 and {ly.layers for ly in lays} >= {2, 3, 4} and {ly.per_layer for ly in lays} >= {3, 4, 6}
+    assert len(lays) >= 6 and {ly.layers for ly in lays} >= {2, 3, 4} and {ly.per_layer for ly in lays} >= {3, 4}
+    more = read_layouts(REPO / "configs" / "layouts-arm-6-per-layer.toml")
+    assert [ly.per_layer for ly in more] == [6] and not {ly.name for ly in more} & {ly.name for ly in lays}
+    lays += more
     for ly in lays:
         sc = apply_layout(builtin_scene("arm"), ly)
         assert len(sc.readout_pairs()) == ly.readouts
