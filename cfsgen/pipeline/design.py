@@ -344,6 +344,9 @@ def _figure(rows: Sequence[dict], path: Path) -> None:
                     yerr=[100 * r["accuracy_ci95"] for r in sel], capsize=3, label=label)
     axes[0].set_ylabel("force MAE (N)")
     axes[1].set_ylabel("classification accuracy (%)")
+    # accuracies sit in a few percent near the top: show that band, not 0-100 %
+    low = min(100 * (r["accuracy_mean"] - np.nan_to_num(r["accuracy_ci95"])) for r in rows)
+    axes[1].set_ylim(max(0.0, 5 * math.floor(low / 5) - 5 if low > 10 else 0.0), 100.0)
     for ax in axes:
         ax.set_xticks(x, names, rotation=30, ha="right")
     if len(levels) > 1:
