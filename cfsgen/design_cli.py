@@ -80,7 +80,7 @@ def design(
     """Run the layout study and print its ranking."""
     from cfsgen.config import ConfigError
     from cfsgen.config.layout import apply_layout
-    from cfsgen.pipeline.design import StudySettings, layout_study, study_table
+    from cfsgen.pipeline.design import REST_ANCHORS, StudySettings, layout_study, study_table
     from cfsgen.resolve import resolve_scene
     from cfsgen.config import SURFACE_LEVEL_NAMES
     from cfsgen.solvers.bem.surface_levels import is_surface_level
@@ -100,8 +100,8 @@ def design(
             noise_levels = tuple(float(v) for v in noise_ff.split(","))
         except ValueError:
             raise ValueError(f"--noise-fF: comma-separated numbers (rms, fF), got {noise_ff!r}") from None
-        if rest_anchor not in ("none", "extrapolated", "bem", "scene"):
-            raise ValueError(f"--rest-anchor: none, extrapolated, bem or scene, got {rest_anchor!r}")
+        if rest_anchor not in (*REST_ANCHORS, "scene"):
+            raise ValueError(f"--rest-anchor: {', '.join(REST_ANCHORS)} or scene, got {rest_anchor!r}")
         settings = StudySettings(episodes=episodes, frames=frames, seeds=seeds, noise_fF=noise_levels, epochs=epochs,
                                  seed=seed, rest_anchor=None if rest_anchor == "scene" else rest_anchor)
     except (ConfigError, ValueError) as err:

@@ -200,12 +200,20 @@ def cached_array(path: str | Path, compute, use_cache: bool = True):
     import numpy as np
 
     path = Path(path)
-    if use_cache and path.exists():
+
+    def stored():
+        """The file's array, or None (no file yet, or one that does not read: recomputed)."""
+        if not path.exists():
+            return None
         try:
             with h5py.File(path, "r") as f:
                 return np.asarray(f["C"])
         except (OSError, KeyError):
             logging.getLogger(__name__).warning("unreadable cache %s; recomputing", path)
+            return None
+
+    if use_cache and (C := stored()) is not None:
+        return C
     if use_cache:
         from cfsgen.anchors import shipped
 
@@ -216,12 +224,8 @@ def cached_array(path: str | Path, compute, use_cache: bool = True):
         return compute()[0]
     path.parent.mkdir(parents=True, exist_ok=True)
     with _exclusive(path.with_name(path.name + ".lock")):
-        if path.exists():  # computed by another process while this one waited
-            try:
-                with h5py.File(path, "r") as f:
-                    return np.asarray(f["C"])
-            except (OSError, KeyError):
-                pass
+        if (C := stored()) is not None:  # computed by another process while this one waited
+            return C
         C, datasets, attrs = compute()
         with atomic_path(path, suffix=".h5") as tmp, h5py.File(tmp, "w") as f:
             f["C"] = C

@@ -34,18 +34,23 @@ import io
 import json
 import logging
 import math
+import typing
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from cfsgen.config import Scene
+from cfsgen.config import Discretisation, Scene
 from cfsgen.config.layout import Layout, apply_layout
 
 __all__ = ["StudySettings", "layout_study", "study_table", "confidence_interval"]
 
 log = logging.getLogger(__name__)
+
+
+#: the rest anchors a study may give its layouts: the values of ``discretisation.rest_anchor``
+REST_ANCHORS: tuple[str, ...] = typing.get_args(Discretisation.model_fields["rest_anchor"].annotation)
 
 
 @dataclass(frozen=True)
@@ -91,8 +96,8 @@ class StudySettings:
         if len({f"{v:g}" for v in levels}) != len(levels):  # each level has its own runs folder
             raise ValueError(f"noise_fF: levels must differ in their first 6 significant digits, got {self.noise_fF!r}")
         object.__setattr__(self, "noise_fF", levels)
-        if self.rest_anchor not in (None, "none", "extrapolated", "bem"):
-            raise ValueError(f"rest_anchor: 'none', 'extrapolated', 'bem' or None, got {self.rest_anchor!r}")
+        if self.rest_anchor is not None and self.rest_anchor not in REST_ANCHORS:
+            raise ValueError(f"rest_anchor: one of {', '.join(REST_ANCHORS)} or None, got {self.rest_anchor!r}")
 
 
 def confidence_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
