@@ -1,4 +1,4 @@
-"""Reference-geometry data of a quadratic (27-node) hexahedral field.
+"""Reference-geometry data of a quadratic field: 27-node hexahedra or 10-node tetrahedra.
 
 Everything here depends only on the reference mesh, so it is computed once per
 scene and discretisation and reused by every Newton iteration of every frame:
@@ -13,9 +13,13 @@ map of its 27 nodes, so that ``X``, ``dNdX`` and ``w`` (and the facets' normals
 and weights) are those of the curved cell; the kernels see only these arrays.
 A straight-sided cell's quadratic map equals its trilinear one up to rounding
 only, so straight meshes stay :class:`~skfem.MeshHex` (bit for bit as before).
+Tetrahedral meshes (a mesh file's 10-node tetrahedra) carry skfem's
+:class:`~skfem.ElementTetP2` the same way: the affine map of a
+:class:`~skfem.MeshTet`'s 4 corners, or the quadratic map of a
+:class:`~skfem.MeshTet2`'s 10 nodes; ``n_a`` below is the element's node count.
 
 Axis conventions (used by the kernels): ``dNdX[e, q, a, J]`` is the gradient of
-local shape function ``a`` with respect to reference coordinate ``X_J`` at
+local shape function ``a`` (of ``n_a``: 27 or 10) with respect to reference coordinate ``X_J`` at
 quadrature point ``q`` of cell ``e`` (1/m); ``w[e, q]`` the quadrature weight
 times the Jacobian (m^3, or m^2 on facets); vector dof ``3 * node + i``.
 """
@@ -26,19 +30,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from skfem import Basis, ElementHex2, FacetBasis, MeshHex, MeshHex2
+from skfem import Basis, ElementHex2, ElementTetP2, FacetBasis, MeshHex, MeshHex2, MeshTet, MeshTet2
 
-__all__ = ["ReferenceField", "FacetField", "reference_field", "facet_field", "csr_pattern", "is_curved"]
+__all__ = ["ReferenceField", "FacetField", "reference_field", "facet_field", "csr_pattern", "is_curved", "is_tetrahedral",
+           "quadratic_element"]
 
 
 @dataclass(frozen=True)
 class ReferenceField:
-    """Quadrature data of a vector Q2 field on a hexahedral mesh."""
+    """Quadrature data of a vector quadratic field on a hexahedral or tetrahedral mesh."""
 
-    basis: Basis  # scalar Q2 basis (skfem), for probes and post-processing
+    basis: Basis  # scalar quadratic basis (skfem), for probes and post-processing
     X: np.ndarray  # (n_nodes, 3) reference node coordinates, m
-    conn: np.ndarray  # (n_cells, 27) node numbers
-    dNdX: np.ndarray  # (n_cells, n_qp, 27, 3)
+    conn: np.ndarray  # (n_cells, n_a) node numbers
+    dNdX: np.ndarray  # (n_cells, n_qp, n_a, 3)
     w: np.ndarray  # (n_cells, n_qp), m^3
 
     @property
@@ -57,24 +62,29 @@ class ReferenceField:
     def volume(self) -> float:
         return float(self.w.sum())
 
+    @property
+    def n_local(self) -> int:
+        """Nodes per cell: 27 (hexahedra) or 10 (tetrahedra)."""
+        return self.conn.shape[1]
+
     def element_dofs(self) -> np.ndarray:
-        """(n_cells, 81) vector dofs of each cell, ordered 3 a + i."""
-        return (3 * self.conn[:, :, None] + np.arange(3)).reshape(self.n_cells, 81)
+        """(n_cells, 3 n_a) vector dofs of each cell, ordered 3 a + i."""
+        return (3 * self.conn[:, :, None] + np.arange(3)).reshape(self.n_cells, 3 * self.n_local)
 
 
 @dataclass(frozen=True)
 class FacetField:
-    """Quadrature data of the Q2 field on a set of boundary facets.
+    """Quadrature data of the quadratic field on a set of boundary facets.
 
-    Each facet carries the 27 shape functions of the cell it bounds, so facet
+    Each facet carries the n_a shape functions of the cell it bounds, so facet
     matrices scatter through that cell's entries of the volume pattern.
     """
 
     facets: np.ndarray  # (n_facets,) facet numbers
     cells: np.ndarray  # (n_facets,) adjacent cell of each facet
-    conn: np.ndarray  # (n_facets, 27)
-    N: np.ndarray  # (n_facets, n_qp, 27) shape-function values
-    dNdX: np.ndarray  # (n_facets, n_qp, 27, 3)
+    conn: np.ndarray  # (n_facets, n_a)
+    N: np.ndarray  # (n_facets, n_qp, n_a) shape-function values
+    dNdX: np.ndarray  # (n_facets, n_qp, n_a, 3)
     normal: np.ndarray  # (n_facets, n_qp, 3) reference outward unit normal
     w: np.ndarray  # (n_facets, n_qp), m^2
 
@@ -87,22 +97,43 @@ class FacetField:
         return np.bincount(self.conn.ravel(), weights=np.einsum("fqa,fq->fa", self.N, self.w).ravel(), minlength=n_nodes)
 
 
-def is_curved(mesh: MeshHex) -> bool:
-    """Whether ``mesh``'s cells carry the quadratic (27-node) geometry map rather than the trilinear one."""
-    return isinstance(mesh, MeshHex2)
+def is_curved(mesh: MeshHex | MeshTet) -> bool:
+    """Whether ``mesh``'s cells carry the quadratic (27- or 10-node) geometry map rather than the
+    trilinear (affine) one of their corners."""
+    return isinstance(mesh, (MeshHex2, MeshTet2))
 
 
-def reference_field(mesh: MeshHex, intorder: int = 5) -> ReferenceField:
-    """Quadrature data of a Q2 field on ``mesh``; ``intorder`` is the exact degree.
+def is_tetrahedral(mesh) -> bool:
+    """Whether ``mesh`` is made of tetrahedra (:class:`~skfem.MeshTet` or :class:`~skfem.MeshTet2`)."""
+    return isinstance(mesh, MeshTet)
 
-    5 is 3x3x3 Gauss (the full rule); 3 is 2x2x2 Gauss, the reduced rule of the
-    volumetric energy under selective reduced integration (cfsgen/solvers/mechanics/body.py).
-    On a :class:`~skfem.MeshHex2` the field is isoparametric: gradients and
-    weights are those of each cell's quadratic map, and ``X`` its 27 nodes
-    (the field's dofs number the mesh's nodes the mesh's way).
+
+def quadratic_element(mesh):
+    """The complete quadratic Lagrange element of ``mesh``'s cells: :class:`~skfem.ElementHex2`
+    (27 nodes) on hexahedra, :class:`~skfem.ElementTetP2` (10 nodes) on tetrahedra."""
+    if isinstance(mesh, MeshTet):
+        return ElementTetP2()
+    if isinstance(mesh, MeshHex):
+        return ElementHex2()
+    raise TypeError(f"the mechanics needs a hexahedral or tetrahedral mesh, not {type(mesh).__name__}")
+
+
+def reference_field(mesh: MeshHex | MeshTet, intorder: int = 5) -> ReferenceField:
+    """Quadrature data of a quadratic field on ``mesh``; ``intorder`` is the exact degree.
+
+    On hexahedra 5 is 3x3x3 Gauss (the full rule); 3 is 2x2x2 Gauss, the
+    reduced rule of the volumetric energy under selective reduced integration
+    (cfsgen/solvers/mechanics/body.py).  On tetrahedra skfem's rule of that
+    degree (5: 14 points, all weights positive).
+    On a curved mesh (:class:`~skfem.MeshHex2`, :class:`~skfem.MeshTet2`) the
+    field is isoparametric: gradients and weights are those of each cell's
+    quadratic map, and ``X`` its nodes (the field's dofs number the mesh's
+    nodes the mesh's way).
     """
-    basis = Basis(mesh, ElementHex2(), intorder=intorder)
-    grads = np.stack([basis.basis[a][0].grad for a in range(27)], axis=0)  # (27, 3, nel, nqp)
+    element = quadratic_element(mesh)
+    basis = Basis(mesh, element, intorder=intorder)
+    n_a = element.doflocs.shape[0]
+    grads = np.stack([basis.basis[a][0].grad for a in range(n_a)], axis=0)  # (n_a, 3, nel, nqp)
     dNdX = np.ascontiguousarray(grads.transpose(2, 3, 0, 1))
     X = basis.doflocs
     if is_curved(mesh):  # the nodes themselves, not their images under the map
@@ -118,13 +149,15 @@ def reference_field(mesh: MeshHex, intorder: int = 5) -> ReferenceField:
     )
 
 
-def facet_field(mesh: MeshHex, facets: np.ndarray, intorder: int = 5) -> FacetField:
-    """Quadrature data of the Q2 field on boundary ``facets`` (numbers of ``mesh``), on the facets'
-    geometry: flat (bilinear) on a :class:`~skfem.MeshHex`, quadratic on a :class:`~skfem.MeshHex2`."""
+def facet_field(mesh: MeshHex | MeshTet, facets: np.ndarray, intorder: int = 5) -> FacetField:
+    """Quadrature data of the quadratic field on boundary ``facets`` (numbers of ``mesh``), on the
+    facets' geometry: flat (bilinear, or affine triangles) on a straight mesh, quadratic on a curved one."""
     facets = np.asarray(facets, dtype=np.int64)
-    fb = FacetBasis(mesh, ElementHex2(), facets=facets, intorder=intorder)
-    vals = np.stack([fb.basis[a][0].value for a in range(27)], axis=0)  # (27, nf, nqp)
-    grads = np.stack([fb.basis[a][0].grad for a in range(27)], axis=0)  # (27, 3, nf, nqp)
+    element = quadratic_element(mesh)
+    fb = FacetBasis(mesh, element, facets=facets, intorder=intorder)
+    n_a = element.doflocs.shape[0]
+    vals = np.stack([fb.basis[a][0].value for a in range(n_a)], axis=0)  # (n_a, nf, nqp)
+    grads = np.stack([fb.basis[a][0].grad for a in range(n_a)], axis=0)  # (n_a, 3, nf, nqp)
     return FacetField(
         facets=facets,
         cells=mesh.f2t[0, facets].astype(np.int64),

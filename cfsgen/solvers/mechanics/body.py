@@ -14,12 +14,13 @@ import numpy as np
 from skfem import MeshHex
 
 from cfsgen.config import Material
-from cfsgen.solvers.core.fem import ReferenceField, reference_field
+from cfsgen.solvers.core.fem import ReferenceField, is_tetrahedral, reference_field
 from cfsgen.solvers.mechanics.kernels import element_forces, scatter_vector
 from cfsgen.solvers.mechanics.law_kernels import element_forces_for
 from cfsgen.solvers.mechanics.materials import material_law, volumetric_split
 
-__all__ = ["GRAVITY", "REDUCED_QUADRATURE_ORDER", "QuadratureTerm", "integration_terms", "internal_forces", "Solid"]
+__all__ = ["GRAVITY", "REDUCED_QUADRATURE_ORDER", "REDUCED_QUADRATURE_ORDER_TET", "QuadratureTerm", "integration_terms",
+           "internal_forces", "Solid"]
 
 GRAVITY = 9.81  # m/s^2, along -z
 # Exact degree of the reduced rule of selective reduced integration: 2x2x2
@@ -28,6 +29,12 @@ GRAVITY = 9.81  # m/s^2, along -z
 # with a discontinuous trilinear pressure).  It still integrates grad N dV
 # exactly on trilinear cells, so the patch test holds (tests/solvers/mechanics/test_sri.py).
 REDUCED_QUADRATURE_ORDER = 3
+# The reduced rule on 10-node tetrahedra (our choice): one point, the centroid,
+# one volumetric constraint per cell (the P2/P0 pairing, inf-sup stable).  A
+# tetrahedral mesh has about 4 displacement dofs per cell, so the 4-point
+# degree-2 rule (4 constraints per cell) would lock as full integration does;
+# the isochoric part, integrated in full, leaves no zero-energy mode.
+REDUCED_QUADRATURE_ORDER_TET = 1
 
 
 class QuadratureTerm(NamedTuple):
@@ -44,7 +51,7 @@ def integration_terms(mesh: MeshHex, material: Material, quadrature_order: int =
     Without a split (or with ``sri`` False): one term, the whole law at the
     rule of exact degree ``quadrature_order``.  With selective reduced
     integration of a split law: the isochoric part at that rule and the
-    volumetric part at 2x2x2 Gauss.  The first term's field is the full-rule
+    volumetric part at 2x2x2 Gauss (one point on tetrahedra).  The first term's field is the full-rule
     field.  Both fields are reference-geometry data, computed here once.
     """
     full = reference_field(mesh, intorder=quadrature_order)
@@ -52,7 +59,7 @@ def integration_terms(mesh: MeshHex, material: Material, quadrature_order: int =
     if split is None:
         law = material_law(material)
         return [QuadratureTerm(full, law.kernel, law.params)]
-    reduced = reference_field(mesh, intorder=REDUCED_QUADRATURE_ORDER)
+    reduced = reference_field(mesh, intorder=REDUCED_QUADRATURE_ORDER_TET if is_tetrahedral(mesh) else REDUCED_QUADRATURE_ORDER)
     if not np.array_equal(reduced.conn, full.conn):  # both must scatter through one pattern
         raise RuntimeError("full and reduced quadrature fields number their dofs differently")
     iso, vol = split
@@ -94,7 +101,7 @@ class Solid:
 
     Parameters
     ----------
-    mesh : the body's Q2 hexahedral mesh (reference coordinates, m).
+    mesh : the body's hexahedral or tetrahedral mesh (reference coordinates, m; quadratic fields on it).
     material : the material law's config.
     quadrature_order : exact degree of the full rule.
     sri : integrate the volumetric part of split laws at 2x2x2 Gauss (see
@@ -130,6 +137,6 @@ class Solid:
 
 
 def _shape_integrals(fld) -> np.ndarray:
-    """(n_cells, 27) integral of each shape function over its cell, m^3."""
-    vals = np.stack([fld.basis.basis[a][0].value for a in range(27)], axis=0)  # (27, nel, nqp)
+    """(n_cells, n_a) integral of each shape function over its cell, m^3."""
+    vals = np.stack([fld.basis.basis[a][0].value for a in range(fld.n_local)], axis=0)  # (n_a, nel, nqp)
     return np.einsum("ceq,eq->ec", vals, fld.w)

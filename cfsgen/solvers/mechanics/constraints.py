@@ -52,8 +52,8 @@ class Supports:
     X : (n_nodes, 3) reference node coordinates, m.
     clamp_nodes, tip_nodes : node numbers of the clamp and tip faces.
     tip_weights : (n_tip,) area weights of the tip nodes, sum 1.
-    element_dofs : (n_cells, 81) vector dofs of each cell.
-    chamber_conn : (n_facets, 27) nodes of each chamber facet's cell, or None.
+    element_dofs : (n_cells, 3 n_a) vector dofs of each cell (n_a nodes per cell: 27 or 10).
+    chamber_conn : (n_facets, n_a) nodes of each chamber facet's cell, or None.
     """
 
     def __init__(self, X, clamp_nodes, tip_nodes, tip_weights, element_dofs, chamber_conn=None):
@@ -91,7 +91,7 @@ class Supports:
         pattern = csr_pattern(dof_map[self._element_dofs], n_red)
         chamber_rows = None
         if self._chamber_conn is not None:
-            chamber_rows = dof_map[(3 * self._chamber_conn[:, :, None] + np.arange(3)).reshape(-1, 81)]
+            chamber_rows = dof_map[(3 * self._chamber_conn[:, :, None] + np.arange(3)).reshape(len(self._chamber_conn), -1)]
         c = Constraints(kind, dof_map, n_red, plate_red, pattern, chamber_rows)
         self._cache[kind] = c
         return c

@@ -35,8 +35,8 @@ __all__ = [
 
 @njit(cache=True)
 def _gather(u, conn_e):
-    ue = np.empty((27, 3))
-    for a in range(27):
+    ue = np.empty((conn_e.shape[0], 3))
+    for a in range(conn_e.shape[0]):
         for i in range(3):
             ue[a, i] = u[3 * conn_e[a] + i]
     return ue
@@ -45,7 +45,7 @@ def _gather(u, conn_e):
 @njit(cache=True)
 def _deformation_gradient(ue, dN):
     F = np.eye(3)
-    for a in range(27):
+    for a in range(ue.shape[0]):
         for i in range(3):
             for J in range(3):
                 F[i, J] += ue[a, i] * dN[a, J]
@@ -73,14 +73,15 @@ def element_forces_cells(u, conn, dNdX, w, law, params, want_tangent, first, sto
     written in rows ``first:stop``, ``Ke`` (zeroed) too if ``want_tangent``.
     """
     n_qp = w.shape[1]
+    n_a = conn.shape[1]  # nodes per cell: 27 (hexahedra) or 10 (tetrahedra)
     for e in range(first, stop):
         ue = _gather(u, conn[e])
         S = np.empty((3, 3))
         P = np.empty((3, 3))
         D = np.empty((3, 3, 3, 3))
         A = np.empty((3, 3, 3, 3))
-        X = np.empty((3 * n_qp, 243)) if want_tangent else np.empty((1, 1))
-        Y = np.empty((27, 3 * n_qp)) if want_tangent else np.empty((1, 1))
+        X = np.empty((3 * n_qp, 9 * n_a)) if want_tangent else np.empty((1, 1))
+        Y = np.empty((n_a, 3 * n_qp)) if want_tangent else np.empty((1, 1))
         jmin = np.inf
         for q in range(n_qp):
             dN = dNdX[e, q]
@@ -93,7 +94,7 @@ def element_forces_cells(u, conn, dNdX, w, law, params, want_tangent, first, sto
             for i in range(3):  # P = F S, written out: numba's @ is a BLAS call per point
                 for K in range(3):
                     P[i, K] = F[i, 0] * S[0, K] + F[i, 1] * S[1, K] + F[i, 2] * S[2, K]
-            for a in range(27):
+            for a in range(n_a):
                 for i in range(3):
                     s = 0.0
                     for K in range(3):
@@ -127,7 +128,7 @@ def element_forces_cells(u, conn, dNdX, w, law, params, want_tangent, first, sto
             # "Mechanics near its limit").
             for L in range(3):
                 row = 3 * q + L
-                for a in range(27):
+                for a in range(n_a):
                     d0 = dN[a, 0]
                     d1 = dN[a, 1]
                     d2 = dN[a, 2]
@@ -139,18 +140,18 @@ def element_forces_cells(u, conn, dNdX, w, law, params, want_tangent, first, sto
             R = Y @ X  # R[b, (a, i, k)] = K[3 a + i, 3 b + k]
             # A has major symmetry (hyperelasticity), so K is symmetric: the
             # upper block triangle is taken and mirrored.
-            for a in range(27):
+            for a in range(n_a):
                 for i in range(3):
-                    for b in range(a, 27):
+                    for b in range(a, n_a):
                         for k in range(3):
                             Ke[e, 3 * a + i, 3 * b + k] = R[b, 9 * a + 3 * i + k]
-            for a in range(27):
-                for b in range(a + 1, 27):
+            for a in range(n_a):
+                for b in range(a + 1, n_a):
                     for i in range(3):
                         for k in range(3):
                             Ke[e, 3 * b + k, 3 * a + i] = Ke[e, 3 * a + i, 3 * b + k]
             # diagonal blocks: mirror their lower halves from the upper ones
-            for a in range(27):
+            for a in range(n_a):
                 for i in range(3):
                     for k in range(i + 1, 3):
                         v = 0.5 * (Ke[e, 3 * a + i, 3 * a + k] + Ke[e, 3 * a + k, 3 * a + i])
@@ -174,19 +175,21 @@ def element_forces(u, conn, dNdX, w, law, params, want_tangent):
 
     Returns
     -------
-    re : (n_cells, 81) cell internal forces, N.
-    Ke : (n_cells, 81, 81) cell tangents d re / d u, N/m (zeros if not wanted).
+    re : (n_cells, 3 n_a) cell internal forces, N (n_a nodes per cell: 27 or 10).
+    Ke : (n_cells, 3 n_a, 3 n_a) cell tangents d re / d u, N/m (zeros if not wanted).
     energy : (n_cells,) stored energy, J (inf where a point inverted).
     min_J : (n_cells,) smallest det F over the cell's quadrature points.
     """
-    return run_element_forces(element_forces_cells, (u, conn, dNdX, w, law, params, want_tangent), w.shape[0], want_tangent)
+    return run_element_forces(element_forces_cells, (u, conn, dNdX, w, law, params, want_tangent), conn.shape, want_tangent)
 
 
-def run_element_forces(cells, args, n_cells, want_tangent):
+def run_element_forces(cells, args, conn_shape, want_tangent):
     """Allocate the outputs of :func:`element_forces` and fill them with the cell kernel
-    ``cells(*args, first, stop, re, Ke, energy, min_J)`` (:func:`cfsgen.solvers.core.cellwise.fill`)."""
-    Ke = np.zeros((n_cells, 81, 81)) if want_tangent else np.zeros((1, 81, 81))
-    outputs = (np.zeros((n_cells, 81)), Ke, np.zeros(n_cells), np.empty(n_cells))
+    ``cells(*args, first, stop, re, Ke, energy, min_J)`` (:func:`cfsgen.solvers.core.cellwise.fill`);
+    ``conn_shape`` is (n_cells, nodes per cell)."""
+    n_cells, n_loc = conn_shape[0], 3 * conn_shape[1]
+    Ke = np.zeros((n_cells, n_loc, n_loc)) if want_tangent else np.zeros((1, n_loc, n_loc))
+    outputs = (np.zeros((n_cells, n_loc)), Ke, np.zeros(n_cells), np.empty(n_cells))
     if not want_tangent:
         return cellwise.fill(cells, args, n_cells, outputs)
     # The tangent's per-cell matrix product is a BLAS call from inside the cell threads: a threaded
@@ -203,14 +206,15 @@ def element_forces_numpy(u, conn, dNdX, w, law_numpy, params, want_tangent=True)
     J = np.linalg.det(F)
     W, S, D = law_numpy(F, params)
     P = F @ S
-    re = np.einsum("eqiK,eqaK,eq->eai", P, dNdX, w).reshape(-1, 81)
+    n_loc = 3 * conn.shape[1]
+    re = np.einsum("eqiK,eqaK,eq->eai", P, dNdX, w).reshape(-1, n_loc)
     energy = np.einsum("eq,eq->e", W, w)
     min_J = J.min(axis=1)
     energy[min_J <= 0] = np.inf
-    Ke = np.zeros((conn.shape[0], 81, 81))
+    Ke = np.zeros((conn.shape[0], n_loc, n_loc))
     if want_tangent:
         A = np.einsum("ik,eqJL->eqiJkL", np.eye(3), S) + np.einsum("eqiI,eqIJML,eqkM->eqiJkL", F, D, F)
-        Ke = np.einsum("eqaJ,eqiJkL,eqbL,eq->eaibk", dNdX, A, dNdX, w).reshape(-1, 81, 81)
+        Ke = np.einsum("eqaJ,eqiJkL,eqbL,eq->eaibk", dNdX, A, dNdX, w).reshape(-1, n_loc, n_loc)
     return re, Ke, energy, min_J
 
 
@@ -245,13 +249,14 @@ def scatter_vector(re, rows, out):
 def pressure_forces_cells(x, conn, N, dNdX, normal, w, want_tangent, first, stop, g, H, vol):
     """:func:`pressure_forces` of the facets ``first`` to ``stop - 1``, into rows of the given (zeroed) outputs."""
     n_qp = w.shape[1]
+    n_a = conn.shape[1]
     for f in range(first, stop):
         xe = _gather(x, conn[f])
         for q in range(n_qp):
             dN = dNdX[f, q]
             F = np.zeros((3, 3))
             xq = np.zeros(3)
-            for a in range(27):
+            for a in range(n_a):
                 for i in range(3):
                     xq[i] += N[f, q, a] * xe[a, i]
                     for J in range(3):
@@ -259,7 +264,7 @@ def pressure_forces_cells(x, conn, N, dNdX, normal, w, want_tangent, first, stop
             nda = cofactor(F) @ normal[f, q]
             wq = w[f, q]
             vol[f] += wq * (xq[0] * nda[0] + xq[1] * nda[1] + xq[2] * nda[2]) / 3.0
-            for a in range(27):
+            for a in range(n_a):
                 for i in range(3):
                     g[f, 3 * a + i] += wq * N[f, q, a] * nda[i]
             if not want_tangent:
@@ -267,14 +272,14 @@ def pressure_forces_cells(x, conn, N, dNdX, normal, w, want_tangent, first, stop
             # d(cof F)_iJ/dF_kL = eps_ikm eps_JLn F_mn, so
             # d(nda)_i/dx_bk = eps_ikm (F t)_m with t = N x grad N_b (reference).
             nr = normal[f, q]
-            for b in range(27):
+            for b in range(n_a):
                 t0 = nr[1] * dN[b, 2] - nr[2] * dN[b, 1]
                 t1 = nr[2] * dN[b, 0] - nr[0] * dN[b, 2]
                 t2 = nr[0] * dN[b, 1] - nr[1] * dN[b, 0]
                 m0 = F[0, 0] * t0 + F[0, 1] * t1 + F[0, 2] * t2
                 m1 = F[1, 0] * t0 + F[1, 1] * t1 + F[1, 2] * t2
                 m2 = F[2, 0] * t0 + F[2, 1] * t1 + F[2, 2] * t2
-                for a in range(27):
+                for a in range(n_a):
                     c = wq * N[f, q, a]
                     H[f, 3 * a + 0, 3 * b + 1] += c * m2
                     H[f, 3 * a + 0, 3 * b + 2] -= c * m1
@@ -293,20 +298,20 @@ def pressure_forces(x, conn, N, dNdX, normal, w, want_tangent):
     conn, N, dNdX, normal, w : facet-field data (see :class:`cfsgen.solvers.core.fem.FacetField`).
 
     Returns, per facet,
-    g : (n_facets, 81), g_{a i} = int N_a (cof F N)_i dA, m^2: the derivative
+    g : (n_facets, 3 n_a), g_{a i} = int N_a (cof F N)_i dA, m^2: the derivative
         of V = 1/3 int x . n da over the deformed facets with respect to the
         nodal positions;
-    H : (n_facets, 81, 81) d g / d x, m (zeros if not wanted);
+    H : (n_facets, 3 n_a, 3 n_a) d g / d x, m (zeros if not wanted);
     vol : (n_facets,) 1/3 int x . n da, m^3.
 
     ``normal`` is the outward normal of the solid.  A cavity bounded by these
     facets has volume -sum(vol) and dV/dx = -g; a gauge pressure p in it
     exerts the external nodal forces -p g on the solid.
     """
-    n_f = w.shape[0]
-    H = np.zeros((n_f, 81, 81)) if want_tangent else np.zeros((1, 81, 81))
+    n_f, n_loc = w.shape[0], 3 * conn.shape[1]
+    H = np.zeros((n_f, n_loc, n_loc)) if want_tangent else np.zeros((1, n_loc, n_loc))
     return cellwise.fill(pressure_forces_cells, (x, conn, N, dNdX, normal, w, want_tangent), n_f,
-                         (np.zeros((n_f, 81)), H, np.zeros(n_f)))
+                         (np.zeros((n_f, n_loc)), H, np.zeros(n_f)))
 
 
 _EPS = np.zeros((3, 3, 3))
@@ -322,9 +327,10 @@ def pressure_forces_numpy(x, conn, N, dNdX, normal, w, want_tangent=True):
     nda = np.einsum("fqiJ,fqJ->fqi", cof, normal)
     xq = np.einsum("fqa,fai->fqi", N, xe)
     vol = np.einsum("fqi,fqi,fq->f", xq, nda, w) / 3.0
-    g = np.einsum("fqa,fqi,fq->fai", N, nda, w).reshape(-1, 81)
-    H = np.zeros((conn.shape[0], 81, 81))
+    n_loc = 3 * conn.shape[1]
+    g = np.einsum("fqa,fqi,fq->fai", N, nda, w).reshape(-1, n_loc)
+    H = np.zeros((conn.shape[0], n_loc, n_loc))
     if want_tangent:
         dcof = np.einsum("ikm,JLN,fqmN->fqiJkL", _EPS, _EPS, F)
-        H = np.einsum("fqa,fqiJkL,fqJ,fqbL,fq->faibk", N, dcof, normal, dNdX, w).reshape(-1, 81, 81)
+        H = np.einsum("fqa,fqiJkL,fqJ,fqbL,fq->faibk", N, dcof, normal, dNdX, w).reshape(-1, n_loc, n_loc)
     return g, H, vol

@@ -11,7 +11,7 @@ arrays and flags: a new process (a CLI call, a pipeline worker) loads the
 compiled code instead of compiling it again (seconds per law).  numba's
 cache is keyed by this file, not by ``kernels.py`` whose code these
 specialisations inline: a change to the cell kernel there must come with a
-change here (this sentence came with the blocked tangent of issue 29), or a
+change here (this sentence came with the blocked tangent of issue 29, and again with the tetrahedra's node count of issue 30), or a
 process would load the old compiled code.
 
 The four wrappers are written out on purpose: functions made by a factory
@@ -68,6 +68,6 @@ def element_forces_for(law):
         return None
 
     def element_forces(u, conn, dNdX, w, params, want_tangent):
-        return run_element_forces(cells, (u, conn, dNdX, w, params, want_tangent), w.shape[0], want_tangent)
+        return run_element_forces(cells, (u, conn, dNdX, w, params, want_tangent), conn.shape, want_tangent)
 
     return element_forces

@@ -27,7 +27,7 @@ from cfsgen.config import Discretisation, Scene
 
 log = logging.getLogger(__name__)
 
-__all__ = ["axis_nodes", "body_mesh", "mechanics_cells", "BodyMesh"]
+__all__ = ["axis_nodes", "body_mesh", "mechanics_cells", "tetrahedral_body", "BodyMesh"]
 
 _TOL = 1e-9  # m; geometric coincidence tolerance (meshes here are >= 0.1 mm)
 
@@ -101,7 +101,7 @@ class BodyMesh:
     """A hexahedral body mesh (trilinear :class:`~skfem.MeshHex` or curved :class:`~skfem.MeshHex2`)
     and the facet sets of its named boundaries."""
 
-    mesh: MeshHex
+    mesh: MeshHex  # or a MeshTet / MeshTet2 of a mesh file's tetrahedra
     boundaries: dict[str, np.ndarray]
 
     @property
@@ -226,3 +226,44 @@ def _named_boundaries(mesh: MeshHex, scene: Scene) -> dict[str, np.ndarray]:
         )
         out[f"electrode_{n}"] = bf[sel]
     return out
+
+
+def tetrahedral_body(body: BodyMesh) -> BodyMesh:
+    """``body``'s straight-sided hexahedra split into six tetrahedra each, its named boundaries kept.
+
+    The split is skfem's :meth:`~skfem.MeshHex.to_meshtet` (every hexahedron along its diagonal from
+    corner 0, conforming on a structured mesh), each tetrahedron's corners ordered for a positive
+    volume (the file check refuses inverted elements); each boundary quadrilateral becomes the two boundary
+    triangles whose corners are among its own.  For the box arm meshed as tetrahedra (the check of
+    the tetrahedral mechanics and surface against the hexahedral ones, tests and docs/meshes.md).
+    """
+    from cfsgen.solvers.core.fem import is_curved
+
+    if not isinstance(body.mesh, MeshHex) or is_curved(body.mesh):
+        raise ValueError("tetrahedral_body: needs a straight-sided hexahedral mesh (an skfem MeshHex)")
+    from skfem import MeshTet
+
+    split = body.mesh.to_meshtet()
+    t = split.t.copy()
+    P = split.p[:, t]  # (3, 4, n)
+    vol = np.einsum("in,in->n", P[:, 1] - P[:, 0], np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0], axis=0))
+    t[1:3, vol < 0] = t[2:0:-1, vol < 0]  # every tetrahedron positively oriented, as gmsh writes them
+    tets = MeshTet(split.p, t)
+    bf = tets.boundary_facets()
+    key = {tuple(sorted(c)): f for f, c in zip(bf, tets.facets[:, bf].T.tolist())}
+    quads = body.mesh.facets
+    out = {}
+    for name, facets in body.boundaries.items():
+        found = []
+        for q in np.asarray(facets):
+            c = quads[:, q].tolist()
+            found += [key[k] for k in (tuple(sorted(t)) for t in _triangles(c)) if k in key]
+        if len(found) != 2 * len(facets):
+            raise RuntimeError(f"tetrahedral_body: boundary {name!r}: {len(found)} triangles for {len(facets)} quadrilaterals")
+        out[name] = np.sort(np.array(found, dtype=np.int64))
+    return BodyMesh(mesh=tets, boundaries=out)
+
+
+def _triangles(c: list[int]) -> list[list[int]]:
+    """The four triangles of three corners each of a quadrilateral ``c`` (two of them are its split)."""
+    return [[c[a] for a in range(4) if a != skip] for skip in range(4)]

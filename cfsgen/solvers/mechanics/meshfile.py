@@ -1,4 +1,4 @@
-"""A body from a gmsh mesh file: 27-node hexahedra and named physical groups, checked before any work.
+"""A body from a gmsh mesh file: 27-node hexahedra or 10-node tetrahedra and named physical groups, checked before any work.
 
 :func:`read_mesh_file` reads a gmsh MSH 4.1 file (with meshio) in a stated
 length unit and returns the :class:`~cfsgen.solvers.mechanics.mesh.BodyMesh`
@@ -7,12 +7,16 @@ the trilinear map of the corners puts them) as an skfem :class:`~skfem.MeshHex`
 of their corners (trilinear geometry, as the built-in box meshes, bit for bit),
 a file with curved hexahedra as an :class:`~skfem.MeshHex2` of all 27 nodes
 (the quadratic isoparametric geometry of every cell; the solvers put quadratic
-fields on either), and the facet sets of the file's
+fields on either); 10-node tetrahedra likewise, as an skfem
+:class:`~skfem.MeshTet` of their corners (straight-sided) or a
+:class:`~skfem.MeshTet2` of all 10 nodes (curved), their surface groups
+triangles; and the facet sets of the file's
 surface groups under the names the built-in meshes use (``clamp``, ``tip``,
 ``outer``, ``chamber``, ``electrode_<n>``).  :func:`scene_body_mesh` adds the
 checks against the scene (its layers' electrodes, its bounding box).
 :func:`write_mesh_file` writes a body mesh in the same form, as hexahedra of
-27 nodes with their physical groups (the built-in arm as a file, say).
+27 nodes or tetrahedra of 10 with their physical groups (the built-in arm as
+a file, say, or split into tetrahedra by :func:`~cfsgen.solvers.mechanics.mesh.tetrahedral_body`).
 
 Physical groups (docs/meshes.md): ``body`` (volume), ``clamp`` and ``tip``
 (surfaces), ``electrode_1`` .. ``electrode_N`` (surfaces, numbered without
@@ -20,8 +24,6 @@ gaps) and an optional ``chamber`` (a closed inner surface).  Every problem
 found is a :class:`MeshFileError` (a :class:`~cfsgen.config.ConfigError`:
 the commands report it as bad input, exit status 2) naming the file and the
 problem; reading the file does no other work and writes nothing.
-
-Not yet carried: 10-node tetrahedra (refused).
 """
 
 from __future__ import annotations
@@ -30,9 +32,11 @@ import re
 from pathlib import Path
 
 import numpy as np
-from skfem import ElementHex2, MeshHex, MeshHex2
+from skfem import ElementHex2, ElementTetP2, MeshHex, MeshHex2, MeshTet, MeshTet2
+from skfem.quadrature import get_quadrature
+from skfem.refdom import RefTet
 
-from cfsgen.solvers.core.fem import is_curved
+from cfsgen.solvers.core.fem import is_curved, is_tetrahedral
 
 from cfsgen.config import ConfigError, Scene
 from cfsgen.solvers.mechanics.mesh import BodyMesh
@@ -86,18 +90,52 @@ def _quadratic_gradients(points: np.ndarray) -> np.ndarray:
 _G = 0.5 + 0.5 * np.sqrt(0.6) * np.array([-1.0, 0.0, 1.0])
 _CHECK_POINTS = np.vstack([HEX27_REFERENCE, np.stack(np.meshgrid(_G, _G, _G, indexing="ij"), -1).reshape(-1, 3)])
 _DQ = _quadratic_gradients(_CHECK_POINTS)
-# meshio's biquadratic quadrilateral: 4 corners, then 4 edge midpoints and the centre
-_QUADS = {"quad": 4, "quad9": 9}
+
+# 10-node tetrahedra: meshio's order (the VTK quadratic tetrahedron; meshio converts gmsh's, whose last two
+# edge nodes are the other way round) is skfem's ElementTetP2 order: 4 corners, then the midpoints of the
+# edges (0, 1), (1, 2), (0, 2), (0, 3), (1, 3), (2, 3).
+_TET_EDGES = ((0, 1), (1, 2), (0, 2), (0, 3), (1, 3), (2, 3))
+TET10_REFERENCE = np.vstack([np.eye(4, 3, -1), [np.eye(4, 3, -1)[list(e)].mean(0) for e in _TET_EDGES]])
+assert np.allclose(TET10_REFERENCE, ElementTetP2().doflocs)
+
+
+def _tet_gradients(points: np.ndarray) -> np.ndarray:
+    """(n_points, 10, 3) reference gradients of the 10 quadratic shape functions (meshio's order) at ``points``:
+    N_i = L_i (2 L_i - 1) at the corners and 4 L_i L_j at the edges, barycentric L = (1 - x - y - z, x, y, z)."""
+    L = np.column_stack([1 - points.sum(axis=1), points])  # (n, 4)
+    dL = np.vstack([-np.ones(3), np.eye(3)])  # (4, 3)
+    out = np.empty((points.shape[0], 10, 3))
+    for i in range(4):
+        out[:, i] = (4 * L[:, i] - 1)[:, None] * dL[i]
+    for k, (i, j) in enumerate(_TET_EDGES):
+        out[:, 4 + k] = 4 * (L[:, i, None] * dL[j] + L[:, j, None] * dL[i])
+    return out
+
+
+# where a tetrahedron's Jacobian is checked: its 10 nodes and the points of the degree-5 rule
+_TET_CHECK_POINTS = np.vstack([TET10_REFERENCE, get_quadrature(RefTet, 5)[0].T])
+_TET_DQ = _tet_gradients(_TET_CHECK_POINTS)
+_TET_AFFINE = np.column_stack([1 - TET10_REFERENCE.sum(axis=1), TET10_REFERENCE])  # (10, 4) corner weights of the nodes
+
+
+class _Kind:
+    """What the checks need of one element kind: its meshio names, corners, nodes and Jacobian data."""
+
+    def __init__(self, name, plural, corners, gradients, straight_map, face_types, face_word):
+        self.name, self.plural, self.corners, self.gradients, self.straight_map = name, plural, corners, gradients, straight_map
+        self.face_types, self.face_word = face_types, face_word
+
+
+_HEX = _Kind("hexahedron", "hexahedra", 8, _DQ, _S, {"quad": 4, "quad9": 9}, "quadrilaterals")
+_TET = _Kind("tetrahedron", "tetrahedra", 4, _TET_DQ, _TET_AFFINE, {"triangle": 3, "triangle6": 6}, "triangles")
+_KINDS = {"hexahedron27": _HEX, "tetra10": _TET}
 _LINEAR_HINT = ("in gmsh, mesh with second-order elements, complete: `gmsh -3 -order 2` with "
                 "Mesh.SecondOrderIncomplete = 0, or in a .geo file `Mesh.ElementOrder = 2; "
                 "Mesh.SecondOrderIncomplete = 0;`")
 _REFUSED_VOLUMES = {
     "hexahedron": "its hexahedra are linear (8 nodes); cfsgen needs 27-node hexahedra: " + _LINEAR_HINT,
     "hexahedron20": "its hexahedra have 20 nodes (incomplete second order); cfsgen needs 27-node hexahedra: " + _LINEAR_HINT,
-    "tetra": "its tetrahedra are linear (4 nodes); tetrahedra are not supported yet (10-node ones neither): "
-             "mesh the body with 27-node hexahedra (gmsh: recombine into hexahedra, then second order: " + _LINEAR_HINT + ")",
-    "tetra10": "10-node tetrahedra are not supported yet; mesh the body with 27-node hexahedra (gmsh: recombine "
-               "into hexahedra, then second order: " + _LINEAR_HINT + ")",
+    "tetra": "its tetrahedra are linear (4 nodes); cfsgen needs 10-node tetrahedra: " + _LINEAR_HINT,
 }
 _REL_TOL = 1e-6  # geometric tolerance relative to an element's size (node positions, Jacobians, coincident faces)
 
@@ -112,8 +150,9 @@ def read_mesh_file(path: str | Path, unit: str) -> BodyMesh:
     Raises :class:`MeshFileError` for every problem the module docstring
     lists: an unreadable file or another format version, a missing or empty
     group, a group of the wrong dimension, elements that are not 27-node
-    hexahedra, curved, inverted or degenerate elements, a surface group with
-    faces that are not faces of the body's hexahedra or not on its boundary,
+    hexahedra or 10-node tetrahedra (or a mix of both), inverted or
+    degenerate elements, a surface group with faces that are not faces of
+    the body's elements or not on its boundary,
     overlapping electrodes, electrodes not numbered 1..N, a boundary that is
     not closed, a chamber that is not a closed surface.
     """
@@ -126,13 +165,15 @@ def read_mesh_file(path: str | Path, unit: str) -> BodyMesh:
         raise bad(f"unit {unit!r}: the length unit of its coordinates must be given, 'm' or 'mm'")
     m = _read(path, bad)
     groups = _groups(m, bad)
-    hexes = _volume_cells(m, groups["body"], bad)
+    cells, kind = _volume_cells(m, groups["body"], bad)
     X = np.asarray(m.points, dtype=float)[:, :3]
-    corners, curved = _check_elements(X, hexes, bad, unit)
+    corners, curved = _check_elements(X, cells, kind, bad, unit)
     used, t = np.unique(corners, return_inverse=True)
     t = t.reshape(corners.shape)
     if curved:
-        mesh = _curved_mesh(UNIT_SCALE[unit] * X, hexes, bad)
+        mesh = _curved_mesh(UNIT_SCALE[unit] * X, cells, kind, bad)
+    elif kind is _TET:
+        mesh = MeshTet(np.ascontiguousarray(UNIT_SCALE[unit] * X[used].T), np.ascontiguousarray(t.T, dtype=np.int32))
     else:
         mesh = MeshHex(np.ascontiguousarray(UNIT_SCALE[unit] * X[used].T), np.ascontiguousarray(t[:, _TO_SKFEM].T, dtype=np.int32))
     local = np.full(X.shape[0], -1, dtype=np.int64)
@@ -146,7 +187,7 @@ def read_mesh_file(path: str | Path, unit: str) -> BodyMesh:
     for name, blocks in groups.items():
         if name == "body":
             continue
-        facets = _surface_facets(m, name, blocks, local, facet_of, bad)
+        facets = _surface_facets(m, name, blocks, local, facet_of, kind, bad)
         inside = np.count_nonzero(~on_boundary[facets])
         if inside:
             what = "electrode group" if name.startswith("electrode_") else "group"
@@ -194,7 +235,8 @@ def scene_body_mesh(scene: Scene) -> BodyMesh:
 
 
 def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: dict[str, np.ndarray] | None = None) -> None:
-    """Write ``body`` as a gmsh MSH 4.1 file of 27-node hexahedra, coordinates in ``unit``.
+    """Write ``body`` as a gmsh MSH 4.1 file of 27-node hexahedra (10-node tetrahedra on a tetrahedral
+    mesh, their surface groups 6-node triangles), coordinates in ``unit``.
 
     The higher-order nodes are placed by the trilinear map of each cell's
     corners on a :class:`~skfem.MeshHex`, and are the mesh's own nodes on a
@@ -212,6 +254,67 @@ def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: d
     if groups is None:
         names = ["clamp", "tip"] + (["chamber"] if "chamber" in body.boundaries else []) + body.electrode_names
         groups = {k: body.boundaries[k] for k in names}
+    if is_tetrahedral(mesh):
+        points, cells, faces = _tetra10_cells(mesh, groups, unit)
+    else:
+        points, cells, faces = _hexahedron27_cells(mesh, groups, unit)
+    physical, entity = [np.ones(len(cells[0].data), dtype=int)], [np.ones(len(cells[0].data), dtype=int)]
+    field_data = {"body": np.array([1, 3])}
+    dim_tags = np.zeros((points.shape[0], 2), dtype=int)
+    dim_tags[:] = (3, 1)
+    for tag, (name, (kind, nodes, owned)) in enumerate(faces.items(), start=2):
+        cells.append(meshio.CellBlock(kind, nodes))
+        physical.append(np.full(len(nodes), tag))
+        entity.append(np.full(len(nodes), tag))
+        field_data[name] = np.array([tag, 2])
+        dim_tags[owned] = (2, tag)  # each group's entity owns its faces' nodes that no other group's faces hold
+    lost = [name for name, (tag, _) in field_data.items() if tag > 1 and not np.any(np.all(dim_tags == (2, tag), axis=1))]
+    if lost:  # meshio gives an entity one physical group, and an entity lives on its own nodes
+        raise ValueError(f"write_mesh_file: groups {lost} share every face with a later group; such files are not written")
+    out = meshio.Mesh(points, cells, point_data={"gmsh:dim_tags": dim_tags},
+                      cell_data={"gmsh:physical": physical, "gmsh:geometrical": entity}, field_data=field_data)
+    meshio.write(str(path), out, file_format="gmsh", binary=False)
+
+
+def _tetra10_cells(mesh: MeshTet, groups: dict[str, np.ndarray], unit: str):
+    """Points, the tetra10 block and each group's (triangle6, nodes, nodes it owns) of a tetrahedral mesh.
+
+    The nodes are the quadratic field's dofs (skfem numbers the corners first, in ``mesh.p``'s
+    order, then one node per edge): the edges' midpoints on a :class:`~skfem.MeshTet`, the mesh's
+    own nodes on a curved :class:`~skfem.MeshTet2`."""
+    import meshio
+    from skfem import Basis
+
+    basis = Basis(mesh, ElementTetP2(), intorder=1)
+    points = (mesh.doflocs if is_curved(mesh) else basis.doflocs).T / UNIT_SCALE[unit]
+    tetra10 = basis.element_dofs.T.astype(np.int64)  # skfem's local order is meshio's
+    edge_of = {(int(a), int(b)): k for k, (a, b) in enumerate(np.sort(mesh.edges, axis=0).T)}
+    edge_node = basis.edge_dofs[0]
+    faces = {}
+    for name, facets in groups.items():
+        c = mesh.facets[:, np.asarray(facets)].T.astype(np.int64)  # (n, 3) corners
+        mids = [edge_node[[edge_of[tuple(sorted((int(u), int(v))))] for u, v in zip(c[:, a], c[:, b])]]
+                for a, b in ((0, 1), (1, 2), (2, 0))]  # meshio's triangle6: corners, then (0, 1), (1, 2), (2, 0)
+        faces[name] = ("triangle6", np.column_stack([c] + mids), None)
+    _own_edge_nodes(faces, mesh.p.shape[1])
+    return points, [meshio.CellBlock("tetra10", tetra10)], faces
+
+
+def _own_edge_nodes(faces: dict, n_corners: int) -> None:
+    """Give each group the edge nodes of its faces that no other group's faces hold (a split
+    quadrilateral's diagonal, say), in place.  Only edge nodes: the writer numbers nodes entity by
+    entity, and corners kept in the body's entity keep their order, so the file reads back as the
+    same mesh."""
+    count = np.bincount(np.concatenate([np.unique(f[1]) for f in faces.values()]))
+    for name, (kind, nodes, _) in faces.items():
+        mine = np.unique(nodes[:, 3:])
+        faces[name] = (kind, nodes, mine[(count[mine] == 1) & (mine >= n_corners)])
+
+
+def _hexahedron27_cells(mesh: MeshHex, groups: dict[str, np.ndarray], unit: str):
+    """Points, the hexahedron27 block and each group's (quad9, nodes, nodes it owns) of a hexahedral mesh."""
+    import meshio
+
     nc = mesh.t.shape[1]
     if is_curved(mesh):  # every node is the mesh's own: the field's dofs, corners first
         points = mesh.doflocs.T / UNIT_SCALE[unit]
@@ -235,29 +338,16 @@ def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: d
     face_index = dict(zip(map(tuple, np.sort(corners[:, np.array(_FACES)], axis=2).reshape(-1, 4)), hex27[:, 20:26].ravel()))
     # a face's nodes in the quad9 order: its corners as a cell face lists them, edge midpoints, centre
     f_corners = np.sort(mesh.facets, axis=0).T
-    cells = [meshio.CellBlock("hexahedron27", hex27)]
-    physical, entity = [np.ones(nc, dtype=int)], [np.ones(nc, dtype=int)]
-    field_data = {"body": np.array([1, 3])}
-    dim_tags = np.zeros((points.shape[0], 2), dtype=int)
-    dim_tags[:] = (3, 1)
-    for tag, (name, facets) in enumerate(groups.items(), start=2):
+    faces = {}
+    for name, facets in groups.items():
         quads = []
         for f in np.asarray(facets):
             c = _cycle(mesh.facets[:, f])
             mids = [edge_index[tuple(sorted((c[a], c[(a + 1) % 4])))] for a in range(4)]
             quads.append(list(c) + mids + [face_index[tuple(f_corners[f])]])
         quads = np.array(quads, dtype=np.int64).reshape(-1, 9)
-        cells.append(meshio.CellBlock("quad9", quads))
-        physical.append(np.full(len(quads), tag))
-        entity.append(np.full(len(quads), tag))
-        field_data[name] = np.array([tag, 2])
-        dim_tags[quads[:, 8]] = (2, tag)  # each group's entity owns its faces' centre nodes
-    lost = [name for name, (tag, _) in field_data.items() if tag > 1 and not np.any(np.all(dim_tags == (2, tag), axis=1))]
-    if lost:  # meshio gives an entity one physical group, and an entity lives on its own nodes
-        raise ValueError(f"write_mesh_file: groups {lost} share every face with a later group; such files are not written")
-    out = meshio.Mesh(points, cells, point_data={"gmsh:dim_tags": dim_tags},
-                      cell_data={"gmsh:physical": physical, "gmsh:geometrical": entity}, field_data=field_data)
-    meshio.write(str(path), out, file_format="gmsh", binary=False)
+        faces[name] = ("quad9", quads, quads[:, 8])  # each group's entity owns its faces' centre nodes
+    return points, [meshio.CellBlock("hexahedron27", hex27)], faces
 
 
 # ---------------------------------------------------------------------------- reading
@@ -310,64 +400,73 @@ def _groups(m, bad) -> dict[str, list[int]]:
     return out
 
 
-def _volume_cells(m, blocks: list[int], bad) -> np.ndarray:
-    """The ``body`` group's 27-node hexahedra (n, 27) in meshio's order; other element kinds are refused."""
+def _volume_cells(m, blocks: list[int], bad) -> tuple[np.ndarray, _Kind]:
+    """The ``body`` group's elements (n, 27) or (n, 10) in meshio's order, and their kind: 27-node
+    hexahedra or 10-node tetrahedra, not both; other element kinds are refused."""
     kinds = {m.cells[b].type for b in blocks}
     for kind in sorted(kinds):
         if kind in _REFUSED_VOLUMES:
             raise bad(_REFUSED_VOLUMES[kind])
-        if kind != "hexahedron27":
-            raise bad(f"its 'body' group holds {kind} elements; cfsgen needs 27-node hexahedra")
-    return np.vstack([np.asarray(m.cells[b].data, dtype=np.int64) for b in blocks])
+        if kind not in _KINDS:
+            raise bad(f"its 'body' group holds {kind} elements; cfsgen needs 27-node hexahedra or 10-node tetrahedra")
+    if len(kinds) > 1:
+        raise bad("its 'body' group mixes hexahedra and tetrahedra; cfsgen needs one kind of element")
+    return np.vstack([np.asarray(m.cells[b].data, dtype=np.int64) for b in blocks]), _KINDS[kinds.pop()]
 
 
 def _where(X: np.ndarray, unit: str) -> str:
     return "(" + ", ".join(f"{x:.6g}" for x in X) + f") {unit}"
 
 
-def _check_elements(X: np.ndarray, hexes: np.ndarray, bad, unit: str) -> tuple[np.ndarray, bool]:
-    """The corners (n, 8) of ``hexes`` after checking that no element is inverted or degenerate, and
-    whether any is curved (higher-order nodes off the trilinear map of its corners).
+def _check_elements(X: np.ndarray, cells: np.ndarray, kind: _Kind, bad, unit: str) -> tuple[np.ndarray, bool]:
+    """The corners (n, 8) or (n, 4) of ``cells`` after checking that no element is inverted or degenerate,
+    and whether any is curved (higher-order nodes off the trilinear, or affine, map of its corners).
 
-    The Jacobian checked is the quadratic map's of all 27 nodes (the trilinear one's on a
-    straight-sided cell), at the 27 nodes and the 3 x 3 x 3 Gauss points."""
-    P = X[hexes]  # (n, 27, 3)
-    corners = P[:, :8]
+    The Jacobian checked is the quadratic map's of all the nodes (the straight map's on a
+    straight-sided cell), at the nodes and at the full rule's points (3 x 3 x 3 Gauss on hexahedra,
+    the 14 points of the degree-5 rule on tetrahedra)."""
+    P = X[cells]  # (n, 27 or 10, 3)
+    corners = P[:, :kind.corners]
     size = np.max(np.linalg.norm(corners[:, :, None] - corners[:, None], axis=3), axis=(1, 2))  # largest diagonal
     if np.any(size == 0):
         k = int(np.argmax(size == 0))
         raise bad(f"{np.count_nonzero(size == 0)} degenerate element(s) (all corners at one point), the first is "
-                  f"hexahedron {k + 1} of the 'body' group, at {_where(P[k, 0], unit)}")
-    J = np.einsum("eai,qak->eqik", P, _DQ)  # dX/dxi of the quadratic map at the check points
+                  f"{kind.name} {k + 1} of the 'body' group, at {_where(P[k, 0], unit)}")
+    J = np.einsum("eai,qak->eqik", P, kind.gradients)  # dX/dxi of the quadratic map at the check points
     det = np.linalg.det(J) / size[:, None] ** 3
     tol = _REL_TOL
     inverted = np.any(det < -tol, axis=1)
     if inverted.any():
         k = int(np.argmax(inverted))
         raise bad(f"{np.count_nonzero(inverted)} inverted element(s) (negative Jacobian: nodes numbered the wrong way "
-                  f"round or a folded cell), the first is hexahedron {k + 1} of the 'body' group, centred at "
+                  f"round or a folded cell), the first is {kind.name} {k + 1} of the 'body' group, centred at "
                   f"{_where(corners[k].mean(0), unit)}")
     flat = np.any(det <= tol, axis=1)
     if flat.any():
         k = int(np.argmax(flat))
         raise bad(f"{np.count_nonzero(flat)} degenerate element(s) (zero volume at a node: collapsed edges or faces), "
-                  f"the first is hexahedron {k + 1} of the 'body' group, centred at {_where(corners[k].mean(0), unit)}")
-    off = np.max(np.linalg.norm(P - np.einsum("qa,eai->eqi", _S, corners), axis=2), axis=1) / size
-    return hexes[:, :8], bool(np.any(off > tol))
+                  f"the first is {kind.name} {k + 1} of the 'body' group, centred at {_where(corners[k].mean(0), unit)}")
+    off = np.max(np.linalg.norm(P - np.einsum("qa,eai->eqi", kind.straight_map, corners), axis=2), axis=1) / size
+    return cells[:, :kind.corners], bool(np.any(off > tol))
 
 
-def _curved_mesh(X: np.ndarray, hexes: np.ndarray, bad) -> MeshHex2:
-    """The :class:`~skfem.MeshHex2` of the 27-node ``hexes`` (meshio's order) with nodes ``X`` (m).
+def _curved_mesh(X: np.ndarray, cells: np.ndarray, kind: _Kind, bad) -> MeshHex2 | MeshTet2:
+    """The :class:`~skfem.MeshHex2` (or :class:`~skfem.MeshTet2`) of the 27-node hexahedra (10-node
+    tetrahedra) ``cells`` (meshio's order) with nodes ``X`` (m).
 
     Its corners are numbered as the straight-sided path numbers them (the file's corner nodes in
-    increasing order), its higher-order nodes by skfem's dofs; every cell's 27 nodes are checked to
+    increasing order), its higher-order nodes by skfem's dofs; every cell's nodes are checked to
     be the file's (a higher-order node that two neighbouring cells do not share breaks that)."""
-    used, t = np.unique(hexes, return_inverse=True)
-    t = t.reshape(hexes.shape)[:, _TO_SKFEM27]
-    mesh = MeshHex2(np.ascontiguousarray(X[used].T), np.ascontiguousarray(t.T, dtype=np.int32))
+    used, t = np.unique(cells, return_inverse=True)
+    t = t.reshape(cells.shape)
+    if kind is _TET:  # meshio's tetra10 order is skfem's
+        mesh = MeshTet2(np.ascontiguousarray(X[used].T), np.ascontiguousarray(t.T, dtype=np.int32))
+    else:
+        t = t[:, _TO_SKFEM27]
+        mesh = MeshHex2(np.ascontiguousarray(X[used].T), np.ascontiguousarray(t.T, dtype=np.int32))
     if mesh.doflocs.shape[1] != used.size or not np.array_equal(mesh.doflocs[:, mesh.dofs.element_dofs], X[used][t].transpose(2, 1, 0)):
-        raise bad("its hexahedra do not share their higher-order nodes (an edge or face with a node for each of "
-                  "its elements): merge duplicate nodes in gmsh (Coherence Mesh) and write it again")
+        raise bad(f"its {kind.plural} do not share their higher-order nodes (an edge or face with a node "
+                  "for each of its elements): merge duplicate nodes in gmsh (Coherence Mesh) and write it again")
     return mesh
 
 
@@ -392,37 +491,41 @@ def _check_closed(mesh: MeshHex, boundary: np.ndarray, bad, unit: str) -> None:
                   "their faces' nodes)")
 
 
-def _facet_edges(mesh: MeshHex, facets: np.ndarray) -> np.ndarray:
-    """The 4 edges of each facet (4 n, 2), corners sorted."""
+def _facet_edges(mesh: MeshHex | MeshTet, facets: np.ndarray) -> np.ndarray:
+    """The 4 (or 3) edges of each facet (4 n, 2), corners sorted."""
     out = []
+    n = mesh.facets.shape[0]
     for f in np.asarray(facets):
         c = _cycle(mesh.facets[:, f])
-        out += [sorted((c[a], c[(a + 1) % 4])) for a in range(4)]
+        out += [sorted((c[a], c[(a + 1) % n])) for a in range(n)]
     return np.array(out, dtype=np.int64).reshape(-1, 2)
 
 
 def _cycle(corners: np.ndarray) -> list[int]:
-    """A hexahedron facet's 4 corner nodes in cyclic order: skfem keeps them as its reference
+    """A facet's corner nodes in cyclic order: skfem keeps a hexahedron's as its reference
     facets list them, which are cycles (facets are built without sorting;
-    tests/solvers/mechanics/test_meshfile.py checks it)."""
+    tests/solvers/mechanics/test_meshfile.py checks it); a triangle's three are a cycle in any order."""
     return [int(v) for v in corners]
 
 
-def _surface_facets(m, name: str, blocks: list[int], local: np.ndarray, facet_of: dict, bad) -> np.ndarray:
-    """The facet indices (sorted, unique) of surface group ``name``'s quadrilaterals."""
+def _surface_facets(m, name: str, blocks: list[int], local: np.ndarray, facet_of: dict, kind: _Kind, bad) -> np.ndarray:
+    """The facet indices (sorted, unique) of surface group ``name``'s quadrilaterals (triangles on a
+    tetrahedral body)."""
     rows = []
+    n = 4 if kind is _HEX else 3
     for b in blocks:
-        kind = m.cells[b].type
-        if kind not in _QUADS:
-            raise bad(f"physical group {name!r} holds {kind} elements; its faces must be quadrilaterals (faces of the "
-                      "body's hexahedra)")
-        rows.append(np.asarray(m.cells[b].data, dtype=np.int64)[:, :4])
+        face = m.cells[b].type
+        if face not in kind.face_types:
+            raise bad(f"physical group {name!r} holds {face} elements; its faces must be {kind.face_word} (faces of the "
+                      f"body's {kind.plural})")
+        rows.append(np.asarray(m.cells[b].data, dtype=np.int64)[:, :n])
     corners = np.vstack(rows)
     ids = local[corners]
     out = np.array([facet_of.get(tuple(sorted(r)), -1) if np.all(r >= 0) else -1 for r in ids], dtype=np.int64)
     missing = np.count_nonzero(out < 0)
     if missing:
-        raise bad(f"physical group {name!r}: {missing} of its {out.size} faces are not faces of the body's hexahedra")
+        raise bad(f"physical group {name!r}: {missing} of its {out.size} faces are not faces of the body's "
+                  f"{kind.plural}")
     return np.unique(out)
 
 

@@ -1,11 +1,12 @@
 """Kernel-level tests: numba vs numpy twins, tangents vs finite differences,
-rigid-body invariance and the patch test, for every material law."""
+rigid-body invariance and the patch test, for every material law, on 27-node
+hexahedra and 10-node tetrahedra."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from skfem import MeshHex
+from skfem import MeshHex, MeshTet
 
 from cfsgen.config import SVK, NeoHookean
 from cfsgen.scenes import actuator
@@ -34,9 +35,16 @@ def _distorted_mesh(n: int = 2, seed: int = 0) -> MeshHex:
     return MeshHex(p, m.t)
 
 
-@pytest.fixture(scope="module")
-def field():
-    return reference_field(_distorted_mesh())
+def _distorted_tets(n: int = 2, seed: int = 0) -> MeshTet:
+    """The distorted cube split into six tetrahedra per hexahedron (straight-sided: affine cells)."""
+    from cfsgen.solvers.mechanics.mesh import BodyMesh, tetrahedral_body
+
+    return tetrahedral_body(BodyMesh(_distorted_mesh(n, seed), {})).mesh
+
+
+@pytest.fixture(scope="module", params=["hex27", "tet10"])
+def field(request):
+    return reference_field(_distorted_mesh() if request.param == "hex27" else _distorted_tets())
 
 
 def _random_u(fld, rng, scale=0.02):
@@ -69,8 +77,9 @@ def test_tangent_matches_finite_difference(field, rng, name):
     edofs = field.element_dofs()
     e = 3
     h = 1e-7
-    K_fd = np.empty((81, 81))
-    for j in range(81):
+    n_loc = 3 * field.n_local
+    K_fd = np.empty((n_loc, n_loc))
+    for j in range(n_loc):
         du = np.zeros_like(u)
         du[edofs[e, j]] = h
         rp = element_forces(u + du, field.conn, field.dNdX, field.w, law, params, False)[0][e]
@@ -100,9 +109,10 @@ def test_patch_test_homogeneous_large_strain(field, name):
 
     For an affine displacement (uniform F), the stress is uniform, so the
     assembled internal forces vanish at every interior node, and the force
-    on each face equals P N A exactly.  Q2 reproduces affine fields exactly;
-    3x3x3 Gauss integrates the (trilinear-map) geometry factors well enough
-    that the residual is at round-off.
+    on each face equals P N A exactly.  Q2 (and P2) reproduce affine fields
+    exactly; 3x3x3 Gauss integrates the (trilinear-map) geometry factors well
+    enough that the residual is at round-off, and on the straight tetrahedra
+    (affine maps) the degree-5 rule integrates the degree-1 shape gradients exactly.
     """
     law, law_np, params = material_law(MATERIALS[name])
     H = np.array([[0.25, 0.1, 0.0], [-0.05, -0.1, 0.08], [0.02, 0.0, 0.3]])
@@ -122,13 +132,16 @@ def test_patch_test_homogeneous_large_strain(field, name):
     np.testing.assert_allclose(f[on_face].sum(axis=0), face_force, rtol=1e-10, atol=1e-12 * scale)
 
 
-def test_pressure_kernel_matches_twin_and_finite_difference(rng):
+@pytest.mark.parametrize("cells", ["hex27", "tet10"])
+def test_pressure_kernel_matches_twin_and_finite_difference(rng, cells):
     """Follower-pressure area vectors g, their tangent and the enclosed volume."""
     sc = actuator()
-    from cfsgen.solvers.mechanics.mesh import body_mesh
+    from cfsgen.solvers.mechanics.mesh import body_mesh, tetrahedral_body
     from cfsgen.config import Discretisation
 
     bm = body_mesh(sc, Discretisation(level=0))
+    if cells == "tet10":
+        bm = tetrahedral_body(bm)
     fld = reference_field(bm.mesh)
     ch = facet_field(bm.mesh, bm.boundaries["chamber"])
     args = (ch.conn, ch.N, ch.dNdX, ch.normal, ch.w)
@@ -147,12 +160,12 @@ def test_pressure_kernel_matches_twin_and_finite_difference(rng):
     _, _, vp = pressure_forces(x + h * d, *args, False)
     _, _, vm = pressure_forces(x - h * d, *args, False)
     gfull = np.zeros(fld.n_dofs)
-    np.add.at(gfull, (3 * ch.conn[:, :, None] + np.arange(3)).reshape(-1, 81).ravel(), g.ravel())
+    np.add.at(gfull, (3 * ch.conn[:, :, None] + np.arange(3)).ravel(), g.ravel())
     assert (vp.sum() - vm.sum()) / (2 * h) == pytest.approx(gfull @ d, rel=1e-6)
     # H = dg/dx on one facet, by central differences
     f0 = 5
     ed = (3 * ch.conn[f0][:, None] + np.arange(3)).ravel()
-    for j in (0, 40, 80):
+    for j in (0, 3 * ch.conn.shape[1] // 2, 3 * ch.conn.shape[1] - 1):
         dx = np.zeros_like(x)
         dx[ed[j]] = h
         gp = pressure_forces(x + dx, *args, False)[0][f0]
@@ -214,8 +227,8 @@ def test_element_forces_carry_no_moment(field, rng, name):
     law, _, params = material_law(MATERIALS[name])
     u = _random_u(field, rng)
     re, _, _, _ = element_forces(u, field.conn, field.dNdX, field.w, law, params, False)
-    x = (field.X + u.reshape(-1, 3))[field.conn]  # (nel, 27, 3)
-    f = re.reshape(-1, 27, 3)
+    x = (field.X + u.reshape(-1, 3))[field.conn]  # (nel, n_a, 3)
+    f = re.reshape(-1, field.n_local, 3)
     M = np.cross(x, f).sum(axis=1)
     scale = (np.linalg.norm(x, axis=2) * np.linalg.norm(f, axis=2)).sum(axis=1)
     assert np.all(np.linalg.norm(M, axis=1) <= 1e-10 * scale)

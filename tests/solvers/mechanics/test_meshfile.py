@@ -15,9 +15,10 @@ from skfem import MeshHex
 from cfsgen.config import Bending, ConfigError, merge_tables, validate_scene
 from cfsgen.scenes import arm, load_scene
 from cfsgen.solvers.mechanics import Mechanics
-from cfsgen.solvers.mechanics.mesh import BodyMesh, _named_boundaries, body_mesh
+from cfsgen.solvers.mechanics.mesh import BodyMesh, _named_boundaries, body_mesh, tetrahedral_body
 from cfsgen.solvers.mechanics.meshfile import (
     HEX27_REFERENCE,
+    TET10_REFERENCE,
     MeshFileError,
     read_mesh_file,
     scene_body_mesh,
@@ -50,17 +51,19 @@ def refused(path: Path, unit: str = "m") -> str:
 def write_cells(path: Path, points: np.ndarray, blocks: list[tuple[str, np.ndarray, str]], names: dict[str, int] | None = None,
                 fmt: str = "gmsh"):
     """A gmsh file of ``blocks`` (meshio cell type, nodes, physical group); ``names``: extra groups (name: dim) without elements."""
-    cells, phys, dim_tags, field = [], [], np.tile([3, 1], (len(points), 1)), {}
-    for tag, (kind, data, name) in enumerate(blocks, start=1):
+    cells, phys, ent, dim_tags, field = [], [], [], np.tile([3, 1], (len(points), 1)), {}
+    for entity, (kind, data, name) in enumerate(blocks, start=1):  # blocks of one name form one group (one tag)
+        tag = int(field[name][0]) if name in field else len(field) + 1
         cells.append(meshio.CellBlock(kind, data))
         dim = 3 if kind.startswith(("hexa", "tetra")) else 2
         phys.append(np.full(len(data), tag))
+        ent.append(np.full(len(data), entity))
         field[name] = np.array([tag, dim])
-        dim_tags[data[:, -1]] = (dim, tag)
-    for k, (name, dim) in enumerate((names or {}).items(), start=len(blocks) + 1):
+        dim_tags[data[:, -1]] = (dim, entity)
+    for k, (name, dim) in enumerate((names or {}).items(), start=len(field) + 1):
         field[name] = np.array([k, dim])
     mesh = meshio.Mesh(points, cells, point_data={"gmsh:dim_tags": dim_tags},
-                       cell_data={"gmsh:physical": phys, "gmsh:geometrical": phys}, field_data=field)
+                       cell_data={"gmsh:physical": phys, "gmsh:geometrical": ent}, field_data=field)
     meshio.write(str(path), mesh, file_format=fmt, binary=False)
 
 
@@ -288,19 +291,112 @@ def test_linear_and_incomplete_hexahedra(tmp_path, small):
         assert "-order 2" in msg and "Mesh.ElementOrder = 2" in msg and "Mesh.SecondOrderIncomplete = 0" in msg
 
 
-def test_tetrahedra_are_not_supported_yet(tmp_path):
-    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
-    edges = [(0, 1), (1, 2), (0, 2), (0, 3), (2, 3), (1, 3)]  # meshio's tetra10 order
-    pts10 = np.vstack([pts, [pts[list(e)].mean(0) for e in edges]])
-    clamp, tip = np.array([[0, 1, 2, 4, 5, 6]]), np.array([[0, 1, 3, 4, 9, 7]])
-    for kind, cell in (("tetra10", np.arange(10)[None]), ("tetra", np.arange(4)[None])):
-        write_cells(tmp_path / f"{kind}.msh", pts10, [(kind, cell, "body"), ("triangle6", clamp, "clamp"),
-                                                      ("triangle6", tip, "tip")])
-        msg = refused(tmp_path / f"{kind}.msh")
-        if kind == "tetra10":
-            assert "10-node tetrahedra are not supported yet" in msg
-        else:
-            assert "linear (4 nodes)" in msg and "-order 2" in msg
+@pytest.fixture(scope="module")
+def small_tets(small):
+    """The arm's level-0 body split into six tetrahedra per hexahedron."""
+    return tetrahedral_body(small)
+
+
+def test_tet10_node_order_is_skfems_and_meshios():
+    """meshio's tetra10 order (corners, then the edges (0,1) (1,2) (0,2) (0,3) (1,3) (2,3)) is skfem's ElementTetP2's."""
+    from skfem import ElementTetP2
+
+    assert np.allclose(TET10_REFERENCE, ElementTetP2().doflocs)
+    assert np.allclose(TET10_REFERENCE[8], [0.5, 0.0, 0.5]) and np.allclose(TET10_REFERENCE[9], [0.0, 0.5, 0.5])
+
+
+def test_tetrahedral_arm_written_and_read_back_is_the_same_mesh(tmp_path, small, small_tets):
+    """Six positively oriented tetrahedra per hexahedron, two triangles per boundary quadrilateral, and
+    the file gives the same tetrahedra, nodes and groups back."""
+    t = small_tets
+    assert t.mesh.t.shape[1] == 6 * small.mesh.t.shape[1]
+    P = t.mesh.p[:, t.mesh.t]
+    vol = np.einsum("in,in->n", P[:, 1] - P[:, 0], np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0], axis=0)) / 6
+    assert np.all(vol > 0) and vol.sum() == pytest.approx(np.prod(arm().geometry.body.size), rel=1e-12)
+    for name, facets in small.boundaries.items():
+        assert t.boundaries[name].size == 2 * facets.size, name
+    path = tmp_path / "arm-tets.msh"
+    write_mesh_file(t, path, "mm")
+    assert {b.type for b in meshio.read(str(path)).cells} == {"tetra10", "triangle6"}
+    back = read_mesh_file(path, "mm")
+    assert type(back.mesh).__name__ == "MeshTet1"  # straight-sided: the affine map of the corners
+    assert np.array_equal(back.mesh.t, t.mesh.t) and np.max(np.abs(back.mesh.p - t.mesh.p)) < 1e-15
+    assert list(back.boundaries) == list(t.boundaries)
+    for name, facets in t.boundaries.items():
+        assert np.array_equal(back.boundaries[name], facets), name
+
+
+def test_curved_tetrahedra_are_carried(tmp_path, small_tets):
+    """A tetrahedron whose edge node is moved off its edge's middle is read as curved (a MeshTet2 of all
+    10 nodes at the file's positions)."""
+    path = tmp_path / "straight.msh"
+    write_mesh_file(small_tets, path)
+    m = meshio.read(str(path))
+    tets = m.cells_dict["tetra10"]
+    inner = next(k for k in range(len(tets)) if np.all(np.abs(m.points[tets[k], :2]) < 0.05 - 1e-9))
+    node = tets[inner, 4]
+    m.points[node] += np.array([0.0, 0.0, 1e-3])  # 1 mm along the body, inside the cell
+    write_cells(tmp_path / "curved.msh", m.points, blocks_of(m))
+    back = read_mesh_file(tmp_path / "curved.msh", "m")
+    assert type(back.mesh).__name__ == "MeshTet2"
+    assert np.min(np.linalg.norm(back.mesh.doflocs.T - m.points[node], axis=1)) < 1e-15  # where the file puts it
+
+
+def test_linear_and_mixed_tetrahedra(tmp_path, small, small_tets):
+    path = tmp_path / "tets.msh"
+    write_mesh_file(small_tets, path)
+    m = meshio.read(str(path))
+    blocks = [("tetra", b[1][:, :4], "body") if b[2] == "body" else b for b in blocks_of(m)]
+    write_cells(tmp_path / "tetra.msh", m.points, blocks)
+    msg = refused(tmp_path / "tetra.msh")
+    assert "linear (4 nodes)" in msg and "10-node tetrahedra" in msg and "-order 2" in msg
+    # a body of tetrahedra with quadrilateral groups: the groups are not its faces
+    h = hex27_file(tmp_path, small)
+    quads = [b for b in blocks_of(h) if b[2] != "body"]
+    write_cells(tmp_path / "quads.msh", np.vstack([m.points, h.points]),
+                [b for b in blocks_of(m) if b[2] == "body"] + [(k, d + len(m.points), n) for k, d, n in quads])
+    msg = refused(tmp_path / "quads.msh")
+    assert "holds quad9 elements; its faces must be triangles (faces of the body's tetrahedra)" in msg
+    # hexahedra and tetrahedra in one body
+    hexes = [(k, d + len(m.points), "body") for k, d, n in blocks_of(h) if n == "body"]
+    write_cells(tmp_path / "mixed.msh", np.vstack([m.points, h.points]), blocks_of(m)[:1] + hexes + blocks_of(m)[1:])
+    assert "mixes hexahedra and tetrahedra" in refused(tmp_path / "mixed.msh")
+
+
+def test_inverted_tetrahedron(tmp_path, small_tets):
+    path = tmp_path / "tets.msh"
+    write_mesh_file(small_tets, path)
+    m = meshio.read(str(path))
+    blocks = blocks_of(m)
+    kind, tets, name = blocks[0]
+    tets = tets.copy()
+    tets[6, [1, 2]] = tets[6, [2, 1]]  # two corners swapped, and their edges' nodes with them
+    tets[6, [4, 6, 8, 9]] = tets[6, [6, 4, 9, 8]]
+    write_cells(tmp_path / "bad.msh", m.points, [(kind, tets, name)] + blocks[1:])
+    msg = refused(tmp_path / "bad.msh")
+    assert "1 inverted element(s) (negative Jacobian" in msg and "tetrahedron 7 of the 'body' group" in msg
+
+
+def test_tetrahedral_arm_bends_as_the_builtin_arm(tmp_path):
+    """The paper's bending example, 3 frames: the arm's level-1 mesh with lines through the electrode
+    edges (144 hexahedra), split into 864 tetrahedra (4,851 dofs), against the built-in arm's
+    default hexahedra (3 x 3 x 15, 4,557 dofs).  Different meshes and elements: their tips differ by
+    their discretisation errors.  Measured on the 40-frame episode: these tetrahedra 0.019-0.032 % of
+    |tip| from the built-in arm, 0.029-0.054 % from hexahedra at level 4 (19,683 dofs), the built-in
+    arm itself 0.023 % from level 4 at frame 40 (BENCHMARKS.md, "Any soft body: tetrahedra");
+    the bound 0.1 % is twice the larger error."""
+    sc = arm()
+    load = Bending(frames=3)
+    ref = np.array([f.tip_displacement for f in Mechanics(sc).episode(load)])
+    path = tmp_path / "arm-tets.msh"
+    write_mesh_file(tetrahedral_body(body_mesh(arm_at(1), align_electrodes=True)), path, "mm")
+    mech = Mechanics(file_scene(path, "mm"))
+    assert mech.field.n_local == 10 and mech.n_dofs == 4851
+    tip = np.array([f.tip_displacement for f in mech.episode(load)])
+    assert np.abs(ref[-1]).max() > 0.1  # m: the tip moved
+    err = np.linalg.norm(tip - ref, axis=1) / np.linalg.norm(ref, axis=1)
+    assert err[1:].max() < 1e-3, err
+    assert err[1:].max() > 1e-7  # different elements: not the same numbers
 
 
 def test_boundary_not_closed(tmp_path, small):
