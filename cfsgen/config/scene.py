@@ -42,7 +42,7 @@ class Box(Frozen):
 
 
 class MeshFile(Frozen):
-    """The body's mesh from a gmsh MSH 4.1 file (docs/meshes.md): 27-node hexahedra with the
+    """The body's mesh from a gmsh MSH 4.1 file (docs/meshes.md): 27-node hexahedra or 10-node tetrahedra with the
     physical groups ``body``, ``clamp``, ``tip``, ``electrode_1`` .. ``electrode_N`` and an
     optional ``chamber``.  ``unit`` is the length unit of the file's coordinates and has no
     default: a file in mm read as m would be a body a thousand times too large.  The file is

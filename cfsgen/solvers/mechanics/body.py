@@ -19,8 +19,7 @@ from cfsgen.solvers.mechanics.kernels import element_forces, scatter_vector
 from cfsgen.solvers.mechanics.law_kernels import element_forces_for
 from cfsgen.solvers.mechanics.materials import material_law, volumetric_split
 
-__all__ = ["GRAVITY", "REDUCED_QUADRATURE_ORDER", "REDUCED_QUADRATURE_ORDER_TET", "QuadratureTerm", "integration_terms",
-           "internal_forces", "Solid"]
+__all__ = ["GRAVITY", "REDUCED_QUADRATURE_ORDER", "QuadratureTerm", "integration_terms", "internal_forces", "Solid"]
 
 GRAVITY = 9.81  # m/s^2, along -z
 # Exact degree of the reduced rule of selective reduced integration: 2x2x2
@@ -29,12 +28,12 @@ GRAVITY = 9.81  # m/s^2, along -z
 # with a discontinuous trilinear pressure).  It still integrates grad N dV
 # exactly on trilinear cells, so the patch test holds (tests/solvers/mechanics/test_sri.py).
 REDUCED_QUADRATURE_ORDER = 3
-# The reduced rule on 10-node tetrahedra (our choice): one point, the centroid,
-# one volumetric constraint per cell (the P2/P0 pairing, inf-sup stable).  A
-# tetrahedral mesh has about 4 displacement dofs per cell, so the 4-point
-# degree-2 rule (4 constraints per cell) would lock as full integration does;
-# the isochoric part, integrated in full, leaves no zero-energy mode.
-REDUCED_QUADRATURE_ORDER_TET = 1
+# 10-node tetrahedra are always integrated in full (our choice).  A reduced
+# rule does not help them: the 4-point rule of degree 2 integrates (div u)^2
+# of a straight tetrahedron exactly, so at small strain it is full
+# integration; the one-point rule (one volumetric constraint per cell, P2/P0)
+# is far too soft on coarse meshes and does not converge monotonically
+# (a nu = 0.49 cantilever: BENCHMARKS.md, "Any soft body: tetrahedra").
 
 
 class QuadratureTerm(NamedTuple):
@@ -51,15 +50,15 @@ def integration_terms(mesh: MeshHex, material: Material, quadrature_order: int =
     Without a split (or with ``sri`` False): one term, the whole law at the
     rule of exact degree ``quadrature_order``.  With selective reduced
     integration of a split law: the isochoric part at that rule and the
-    volumetric part at 2x2x2 Gauss (one point on tetrahedra).  The first term's field is the full-rule
+    volumetric part at 2x2x2 Gauss (tetrahedra: always one term, see above).  The first term's field is the full-rule
     field.  Both fields are reference-geometry data, computed here once.
     """
     full = reference_field(mesh, intorder=quadrature_order)
-    split = volumetric_split(material) if sri else None
+    split = volumetric_split(material) if sri and not is_tetrahedral(mesh) else None
     if split is None:
         law = material_law(material)
         return [QuadratureTerm(full, law.kernel, law.params)]
-    reduced = reference_field(mesh, intorder=REDUCED_QUADRATURE_ORDER_TET if is_tetrahedral(mesh) else REDUCED_QUADRATURE_ORDER)
+    reduced = reference_field(mesh, intorder=REDUCED_QUADRATURE_ORDER)
     if not np.array_equal(reduced.conn, full.conn):  # both must scatter through one pattern
         raise RuntimeError("full and reduced quadrature fields number their dofs differently")
     iso, vol = split

@@ -237,6 +237,16 @@ def test_mechanics_switch():
     assert len(integration_terms(body_mesh(nh).mesh, nh.material)) == 1
 
 
+def test_tetrahedra_are_integrated_in_full():
+    """10-node tetrahedra take one term, the whole law at the full rule, with or without SRI
+    (cfsgen/solvers/mechanics/body.py says why)."""
+    from tests.solvers.mechanics.test_kernels import _distorted_tets
+
+    terms = integration_terms(_distorted_tets(), OGDEN, sri=True)
+    assert len(terms) == 1 and terms[0].field.n_local == 10 and terms[0].field.w.shape[1] == 14
+    assert terms[0].field.volume == pytest.approx(1e-3, rel=1e-13)
+
+
 # ------------------------------------------------------------------ locking
 def _ogden_cantilever_tip(nu: float, level: int, sri: bool, force: float = 0.2) -> float:
     """Tip deflection (m) of the arm's 100 x 100 x 1000 mm cantilever made of the
