@@ -86,7 +86,7 @@ def plot_deformed(ds: xr.Dataset, path: Path, frames: list[int] | None = None) -
     outer = mech.body.boundaries["outer"]
     quads = mesh.facets[:, outer].T  # vertex numbers (skfem: Q2 nodes start with the vertices)
     # electrodes as sampled rectangles on their faces; a body from a mesh file has its electrodes as face
-    # groups instead, drawn as the outlines of those faces (the corners of their 9-node patches)
+    # groups instead, drawn as the outlines of those faces (the corners of their patches: 4, or a triangle's 3)
     elec_pts = electrode_outlines(scene)
     elec_faces = [] if scene.electrodes else _electrode_faces(scene, mech)
     fig = plt.figure(figsize=(4.0 * len(frames), 5.0))
@@ -127,14 +127,16 @@ def plot_deformed(ds: xr.Dataset, path: Path, frames: list[int] | None = None) -
 
 
 def _electrode_faces(scene, mech) -> list[tuple[int, np.ndarray]]:
-    """Per electrode face of a body from a mesh file: (electrode, 0-based; its 4 corner nodes in cyclic order)."""
+    """Per electrode face of a body from a mesh file: (electrode, 0-based; its corner nodes in cyclic order:
+    a quadrilateral's 4, a triangle's 3)."""
     from cfsgen.solvers.bem.surface.patches import mechanics_patches
 
     patches = mechanics_patches(scene, mech)
+    corners = patches.corner_nodes()
     out = []
     for k, rects in enumerate(patches.electrodes):
         for e, *_ in rects:  # a file's electrode covers whole faces
-            out.append((int(e), patches.node_index[k][[0, 2, 8, 6]]))
+            out.append((int(e), corners[k]))
     return out
 
 

@@ -269,3 +269,36 @@ def test_commands_compute_readouts_on_a_file_body_at_a_surface_level_only(tmp_pa
         C, C_rest = ds["capacitance"].values, ds["capacitance_rest"].values
     assert C.shape[-1] == 24 and np.all(np.isfinite(C)) and np.all(C > 0)
     assert np.abs(C[-1] / C_rest - 1).max() > 0.02  # the paper's frame-40 load moved the readouts
+
+
+@pytest.mark.slow
+def test_arm_as_tetrahedra_gives_the_builtin_arms_readouts(tmp_path):
+    """The check above with the file's hexahedra split into tetrahedra (3,150 of them on the same
+    15,609 dofs: the split adds no node), level 'surface', the paper's bending at frames 20 and 40.
+
+    Measured: against the built-in arm, rest readouts 0.390 % apart and c 0.341 % of the largest |c|
+    (the file's hexahedra: 0.196 %, 0.281 %); against the file's hexahedra, 0.277 % and 0.290 %,
+    falling to 0.155 % and 0.094 % at 'surface-x2', so what differs is the surface level's error on
+    triangles (their own change from 'surface' to 'surface-x2': rest 0.643 %, c 0.216 %; the
+    hexahedra's 0.528 %, 0.017 %) and the mechanics mesh (BENCHMARKS.md, "Any soft body:
+    tetrahedra").  Bounds: 1.5x the measured."""
+    from cfsgen.solvers.mechanics.mesh import tetrahedral_body
+
+    sc = arm()
+    path = tmp_path / "arm-tets.msh"
+    write_mesh_file(tetrahedral_body(body_mesh(sc, align_electrodes=True)), path, "mm")
+    fsc = file_scene(path)
+    load = Bending(vx=20 * -0.613, vy=20 * -3.953, frames=2)
+    st = surface_settings("surface")
+
+    def readouts(scene, mech):
+        solver = SurfaceSolver(scene, mech, st)
+        return np.array([solver.solve(None).C] + [solver.solve(f.u).C for f in list(mech.episode(load))[1:]])
+
+    m_b = Mechanics(fsc)
+    assert m_b.n_dofs == 15609 and m_b.field.n_local == 10
+    A, B = readouts(sc, Mechanics(sc)), readouts(fsc, m_b)
+    assert np.max(np.abs(B[0] / A[0] - 1)) < 0.0059
+    cA, cB = A[1:] / A[0] - 1, B[1:] / B[0] - 1
+    assert np.abs(cA).max() > 0.09
+    assert np.max(np.abs(cB - cA)) < 0.0051 * np.abs(cA).max()

@@ -3,16 +3,18 @@
 The electrostatics of a frame without any air: the potential is the single
 layer of the total (free + polarisation) surface charge on the body's
 surface, so open space is exact by construction.  The surface is the
-mechanics' own: one 9-node patch per boundary face of the hex27 mesh, moved
-by the frame's nodal displacement, so the deformed geometry is exactly the
-mechanics' (biquadratic, no faceting) and the electrodes, rectangles in
-reference coordinates, stretch with the body.
+mechanics' own: one 9-node patch per boundary face of the hex27 mesh (or
+per 6-node triangle of a tet10 mesh, collapsed into a patch), moved by the
+frame's nodal displacement, so the deformed geometry is exactly the
+mechanics' (biquadratic, or quadratic on triangles; no faceting) and the
+electrodes, rectangles in reference coordinates, stretch with the body.
 
 Modules, one idea each:
 
 * :mod:`.geometry`: the biquadratic patch map; :class:`SurfaceGeometryError`;
+* :mod:`.triangles`: a 6-node triangle as the patch collapsed at one edge (exact);
 * :mod:`.patches`: patches from the mechanics mesh (:func:`~.patches.mechanics_patches`)
-  and closed-form test bodies (cubed sphere, cube, disc, plates);
+  and closed-form test bodies (cubed sphere, cube, disc, plates, any 6-node triangles);
 * :mod:`.panels`: recursive refinement of each patch's parameter square towards
   electrode edges and folds (thin across, long along, never a line across the
   surface), and the r^-1/2 weighted basis of panels along an electrode edge;

@@ -63,7 +63,9 @@ def features(p: Patches, k: int) -> list[tuple]:
 
     ``direction`` 0: the line s = c for t in [a, b]; 1: t = c for s in [a, b].
     ``what``: "E" an edge of ``electrode``, "B" a fold or free edge of the
-    surface (``electrode`` -1).
+    surface (``electrode`` -1).  A collapsed patch edge (a triangle's apex) is
+    a point, not a line: no feature (its fold flag is False), and no
+    electrode's side, so no panel is refined or weighted towards it.
     """
     out = []
     for e, s0, s1, t0, t1 in p.electrodes[k]:
@@ -73,6 +75,8 @@ def features(p: Patches, k: int) -> list[tuple]:
                  (1, t0, s0, s1, 0, t0 < _TOL), (1, t1, s0, s1, 2, t1 > 1 - _TOL))
         for d, c, a, b, edge, on_edge in sides:
             if on_edge:
+                if p.collapsed[k, edge]:
+                    continue
                 q = p.neighbour[k, edge]
                 if q >= 0 and any(r[0] == e for r in p.electrodes[q]):
                     continue

@@ -3,14 +3,18 @@
 The solver's geometry is a set of 9-node patches (:mod:`.geometry`) with,
 on each, the permittivities behind and in front and the electrode
 rectangles in the patch's parameters.  :func:`mechanics_patches` takes them
-from the mechanics' hex27 mesh (one patch per boundary face, whose nodes are
-mechanics nodes, so a frame's displacement moves them exactly); the other
-builders make the closed-form test bodies (cubed sphere, cube, disc, flat
-plates).
+from the mechanics' mesh: one patch per boundary face, whose nodes are
+mechanics nodes (a hex27 face's 9), or fixed combinations of them (a 10-node
+tetrahedron's 6-node face, collapsed into a patch by :mod:`.triangles`), so a
+frame's displacement moves them exactly; the other builders make the
+closed-form test bodies (cubed sphere, cube, disc, flat plates, and
+:func:`triangle_patches` of any 6-node triangles).
 
 Adjacency (which patch edges are shared, and whether at a fold of the
 surface) is found from the reference nodes: two patches share an edge when
-their edge-midpoint nodes coincide.
+their edge-midpoint nodes coincide.  A collapsed edge (a triangle's apex,
+its three nodes one point) is no edge: it has no neighbour, is no fold and
+bounds no electrode.
 """
 
 from __future__ import annotations
@@ -20,12 +24,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cfsgen.solvers.bem.surface.geometry import NODES_1D, evaluate
+from cfsgen.solvers.bem.surface.triangles import TRIANGLE_CORNERS, TRIANGLE_FLIP, TRIANGLE_WEIGHTS, collapse
 
-__all__ = ["Patches", "mechanics_patches", "body_patches", "electrode_width", "box_patches", "sphere_patches", "disc_patches", "plate_patches"]
+__all__ = ["Patches", "mechanics_patches", "body_patches", "electrode_width", "box_patches", "sphere_patches", "disc_patches",
+           "plate_patches", "triangle_patches"]
 
 # the four edges of a patch: (which parameter is constant, its value, the node at the edge's middle)
 EDGES = ((1, 0.0, 1), (0, 1.0, 5), (1, 1.0, 7), (0, 0.0, 3))
+# the patch nodes along each edge of EDGES, from its running parameter's 0 to its 1
+EDGE_NODES = ((0, 1, 2), (2, 5, 8), (6, 7, 8), (0, 3, 6))
 FOLD_COS = np.cos(np.radians(20.0))  # our choice: normals more than 20 deg apart make a fold (body edge)
+# an edge whose three nodes lie within this fraction of the patch's extent of each other is collapsed (a
+# triangle's apex: its nodes are the same point to the bit, see .triangles; the margin is for test bodies)
+_COLLAPSED_TOL = 1e-9
 
 
 @dataclass
@@ -38,9 +49,14 @@ class Patches:
     eps_behind, eps_front : (n,) relative permittivity behind / in front.
     electrodes : per patch, a list of ``(electrode, s0, s1, t0, t1)``
         rectangles in parameters (electrode numbers 0-based).
-    node_index : (n, 9) mechanics node of each patch node, or None (test bodies).
-    neighbour : (n, 4) patch across each edge of :data:`EDGES`, or -1.
-    fold : (n, 4) whether that edge is a fold of the surface (or a free edge).
+    node_index : (n, k) mechanics nodes of each patch, or None (test bodies): the patch's own 9
+        nodes (hex27 faces, k = 9), or the 6 nodes of a triangle (k = 6; order A, B, C, AB, BC, CA
+        of :mod:`.triangles`) that ``node_weights`` combines into its 9.
+    node_weights : (9, k) patch nodes from the mechanics nodes, ``nodes[p] = node_weights @ X[node_index[p]]``
+        (:data:`.triangles.TRIANGLE_WEIGHTS` for triangles), or None: the identity (k = 9).
+    neighbour : (n, 4) patch across each edge of :data:`EDGES`, or -1 (a free or collapsed edge).
+    fold : (n, 4) whether that edge is a fold of the surface (or a free edge; never a collapsed one).
+    collapsed : (n, 4) whether that edge is collapsed to a point (a triangle's apex), from the nodes.
     """
 
     nodes: np.ndarray
@@ -50,45 +66,91 @@ class Patches:
     node_index: np.ndarray | None = None
     neighbour: np.ndarray | None = None
     fold: np.ndarray | None = None
+    node_weights: np.ndarray | None = None
+    collapsed: np.ndarray = field(init=False)
 
     def __post_init__(self):
         self.nodes = np.ascontiguousarray(self.nodes, dtype=float)
         n = len(self.nodes)
         if not self.electrodes:
             self.electrodes = [[] for _ in range(n)]
+        if self.node_weights is not None:
+            self.node_weights = np.asarray(self.node_weights, dtype=float)
+        self.collapsed = _collapsed(self.nodes)
         if self.neighbour is None:
-            self.neighbour, self.fold = _adjacency(self.nodes)
+            self.neighbour, self.fold = _adjacency(self.nodes, self.collapsed)
 
     def __len__(self) -> int:
         return self.nodes.shape[0]
 
     def lengths(self) -> np.ndarray:
-        """(n, 2) patch lengths along s (at t = 1/2) and along t (at s = 1/2), m (from the nodes)."""
+        """(n, 2) patch lengths along s (at t = 1/2) and along t (at s = 1/2), m (from the nodes).
+
+        A patch with a collapsed edge (a triangle) narrows to nothing towards it, so a line through its
+        middle is not its longest (along s it is half the base): there each length is the longest of
+        the three node lines along that parameter, so that the panel sizes (:mod:`.panels`) bound the
+        panels everywhere on the patch.
+        """
         P = self.nodes.reshape(-1, 3, 3, 3)  # (n, j, i, 3)
         Ls = np.linalg.norm(P[:, 1, 1] - P[:, 1, 0], axis=-1) + np.linalg.norm(P[:, 1, 2] - P[:, 1, 1], axis=-1)
         Lt = np.linalg.norm(P[:, 1, 1] - P[:, 0, 1], axis=-1) + np.linalg.norm(P[:, 2, 1] - P[:, 1, 1], axis=-1)
+        c = self.collapsed.any(axis=1)
+        if c.any():
+            Q = P[c]
+            rows = np.linalg.norm(Q[:, :, 1] - Q[:, :, 0], axis=-1) + np.linalg.norm(Q[:, :, 2] - Q[:, :, 1], axis=-1)
+            cols = np.linalg.norm(Q[:, 1] - Q[:, 0], axis=-1) + np.linalg.norm(Q[:, 2] - Q[:, 1], axis=-1)
+            Ls[c], Lt[c] = rows.max(axis=1), cols.max(axis=1)
         return np.stack([Ls, Lt], axis=1)
+
+    def corner_nodes(self) -> np.ndarray:
+        """(n, 4) mechanics nodes at each patch's face corners in cyclic order, or (n, 3) a triangle's vertices."""
+        if self.node_index is None:
+            raise ValueError("corner_nodes: these patches are not made of mechanics nodes")
+        if self.node_weights is None:
+            return self.node_index[:, [0, 2, 8, 6]]
+        if self.node_index.shape[1] != TRIANGLE_WEIGHTS.shape[1]:
+            raise ValueError("corner_nodes: node weights of neither a quadrilateral nor a 6-node triangle")
+        return self.node_index[:, list(TRIANGLE_CORNERS)]
 
     @property
     def n_electrodes(self) -> int:
         return 1 + max((r[0] for rs in self.electrodes for r in rs), default=-1)
 
 
-def _adjacency(nodes: np.ndarray, decimals: int = 9):
-    """Neighbours across each edge and fold flags, from coinciding edge-midpoint nodes."""
+def _collapsed(nodes: np.ndarray) -> np.ndarray:
+    """(n, 4) whether each edge of :data:`EDGES` is collapsed: its three nodes one point (to rounding)."""
+    extent = np.ptp(nodes, axis=1).max(axis=1)  # (n,)
+    out = np.empty((len(nodes), 4), dtype=bool)
+    for e, run in enumerate(EDGE_NODES):
+        x = nodes[:, list(run)]
+        out[:, e] = np.linalg.norm(x - x[:, :1], axis=-1).max(axis=1) <= _COLLAPSED_TOL * extent
+    return out
+
+
+def _adjacency(nodes: np.ndarray, collapsed: np.ndarray | None = None, decimals: int = 9):
+    """Neighbours across each edge and fold flags, from coinciding edge-midpoint nodes.
+
+    A collapsed edge is left out: its middle node is its apex, which other triangles' apexes share
+    without being across any edge from it (neighbour -1, no fold).
+    """
     n = len(nodes)
     neighbour = -np.ones((n, 4), dtype=np.int64)
     fold = np.ones((n, 4), dtype=bool)
+    if collapsed is None:
+        collapsed = np.zeros((n, 4), dtype=bool)
+    fold[collapsed] = False
     seen: dict = {}
     for p in range(n):
         for e, (_, _, a) in enumerate(EDGES):
-            seen.setdefault(tuple(np.round(nodes[p, a], decimals)), []).append((p, e))
-    # normals at edge midpoints
+            if not collapsed[p, e]:
+                seen.setdefault(tuple(np.round(nodes[p, a], decimals)), []).append((p, e))
+    # normals at edge midpoints (undefined at a collapsed edge's, which is never used)
     s = np.array([[0.5, 1.0, 0.5, 0.0]] * n)
     t = np.array([[0.0, 0.5, 1.0, 0.5]] * n)
     _, xs, xt = evaluate(nodes, s, t)
     nrm = np.cross(xs, xt)
-    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
     for pairs in seen.values():
         if len(pairs) == 2:
             (p, e), (q, f) = pairs
@@ -199,8 +261,8 @@ def mechanics_patches(scene, mechanics) -> Patches:
 
     A scene with electrode rectangles (``scene.electrodes``: the built-in
     boxes) takes the box path below; a body whose electrodes are its mesh's
-    ``electrode_<n>`` boundaries (a body from a mesh file, any hex27 body)
-    takes :func:`body_patches`.
+    ``electrode_<n>`` boundaries (a body from a mesh file, any hex27 or tet10
+    body) takes :func:`body_patches`.
 
     Parameters
     ----------
@@ -218,6 +280,9 @@ def mechanics_patches(scene, mechanics) -> Patches:
     if not scene.electrodes:
         return body_patches(mechanics, float(scene.material.eps_r))
     mesh = mechanics.body.mesh
+    if mesh.facets.shape[0] != 4:
+        raise ValueError("mechanics_patches: electrode rectangles are clipped to a hexahedral mesh's faces; a "
+                         "tetrahedral body's electrodes are its mesh's electrode_<n> faces (scene.electrodes = [])")
     X = np.asarray(mechanics.field.X)
     lookup = {tuple(np.round(x, 9)): k for k, x in enumerate(X)}
     bf = mesh.boundary_facets()
@@ -262,13 +327,17 @@ def mechanics_patches(scene, mechanics) -> Patches:
 
 
 def body_patches(mechanics, eps_r: float) -> Patches:
-    """One patch per boundary face of any hex27 body, its electrodes the mesh's ``electrode_<n>`` faces.
+    """One patch per boundary face of any hex27 or tet10 body, its electrodes the mesh's ``electrode_<n>`` faces.
 
     Parameters
     ----------
     mechanics : :class:`cfsgen.solvers.mechanics.Mechanics` (its ``body``: the mesh and its named
         boundaries, facet indices; its ``field``: the quadratic field whose dofs are the nodes).
     eps_r : relative permittivity of the silicone.
+
+    A tetrahedral body (skfem ``MeshTet`` or curved ``MeshTet2``: triangular facets) takes
+    :func:`_tet_patches`: its 6-node faces collapsed into patches, oriented against each
+    tetrahedron's fourth vertex; permittivities and electrodes as below.
 
     A face's 9 nodes are the quadratic field's dofs on it (4 corners, the 4
     edges' and the face's own), wherever they lie: on a curved body (mid-nodes
@@ -280,6 +349,8 @@ def body_patches(mechanics, eps_r: float) -> Patches:
     """
     body = mechanics.body
     mesh = body.mesh
+    if mesh.facets.shape[0] == 3:
+        return _tet_patches(mechanics, eps_r)
     basis = mechanics.field.basis
     X = np.asarray(mechanics.field.X)
     bf = mesh.boundary_facets()
@@ -301,14 +372,68 @@ def body_patches(mechanics, eps_r: float) -> Patches:
     flip = np.einsum("nk,nk->n", np.cross(xs[:, 0], xt[:, 0]), away) < 0
     index[flip] = index[flip].reshape(-1, 3, 3).transpose(0, 2, 1).reshape(-1, 9)  # swap s and t
     nodes = X[index]
+    m = bf.size
+    return Patches(nodes, np.full(m, float(eps_r)), np.ones(m), _whole_face_electrodes(body, bf), node_index=index)
+
+
+def _whole_face_electrodes(body, bf: np.ndarray) -> list:
+    """Per boundary facet of ``bf``, its electrode rectangles: ``electrode_<n>`` (1-based) whole, ``(n - 1, 0, 1, 0, 1)``."""
     patch_of = {int(f): k for k, f in enumerate(bf)}
     elec: list = [[] for _ in range(bf.size)]
     for name in body.electrode_names:
         e = int(name.split("_")[1]) - 1
         for f in np.asarray(body.boundaries[name]):
             elec[patch_of[int(f)]].append((e, 0.0, 1.0, 0.0, 1.0))
+    return elec
+
+
+def _tet_patches(mechanics, eps_r: float) -> Patches:
+    """:func:`body_patches` of a tetrahedral body: one collapsed patch (:mod:`.triangles`) per boundary triangle.
+
+    A triangle's 6 nodes are the P2 field's dofs on it, its 3 vertices' and its 3 edges', in the local
+    order A, B, C, AB, BC, CA; the patch's nodes are their :data:`.triangles.TRIANGLE_WEIGHTS`
+    combination (``node_weights``), so on a curved body (``MeshTet2``, mid-nodes off the chords) the
+    patch is the curved face, and a displacement of the dofs moves it exactly.  The triangle is turned
+    over (:data:`.triangles.TRIANGLE_FLIP`) where x_s x x_t at its centroid points towards its
+    tetrahedron's fourth vertex: every patch faces out of the silicone (``eps_r`` behind, air in front).
+    """
+    body = mechanics.body
+    mesh = body.mesh
+    basis = mechanics.field.basis
+    X = np.asarray(mechanics.field.X)
+    bf = mesh.boundary_facets()
+    tri = mesh.facets[:, bf]  # (3, nf) vertex numbers
+    edge_of = {(int(a), int(b)): k for k, (a, b) in enumerate(np.sort(mesh.edges, axis=0).T)}
+    nodal, edge = basis.nodal_dofs[0], basis.edge_dofs[0]
+    index = np.empty((bf.size, 6), dtype=np.int64)
+    index[:, :3] = nodal[tri].T
+    for a, (k0, k1) in zip((3, 4, 5), ((0, 1), (1, 2), (2, 0))):
+        lo, hi = np.minimum(tri[k0], tri[k1]), np.maximum(tri[k0], tri[k1])
+        index[:, a] = edge[[edge_of[(int(u), int(v))] for u, v in zip(lo, hi)]]
+    # the tetrahedron's vertex off the face: its 4 vertices' sum less the face's 3
+    opposite = mesh.t[:, mesh.f2t[0, bf]].sum(axis=0) - tri.sum(axis=0)
+    # outward: the normal at the centroid (xi = eta = 1/3: s = 1/2, t = 1/3) against the direction from that vertex
+    nodes = collapse(X[index])
+    x, xs, xt = evaluate(nodes, np.full((bf.size, 1), 0.5), np.full((bf.size, 1), 1.0 / 3.0))
+    away = x[:, 0] - X[nodal[opposite]]
+    flip = np.einsum("nk,nk->n", np.cross(xs[:, 0], xt[:, 0]), away) < 0
+    index[flip] = index[flip][:, list(TRIANGLE_FLIP)]
+    nodes = collapse(X[index])
     m = bf.size
-    return Patches(nodes, np.full(m, float(eps_r)), np.ones(m), elec, node_index=index)
+    return Patches(nodes, np.full(m, float(eps_r)), np.ones(m), _whole_face_electrodes(body, bf), node_index=index,
+                   node_weights=TRIANGLE_WEIGHTS)
+
+
+def triangle_patches(triangles: np.ndarray, eps_behind=1.0, eps_front=1.0, electrode: int | None = 0) -> Patches:
+    """Patches of 6-node triangles ``triangles`` (n, 6, 3), m, local order A, B, C, AB, BC, CA (:mod:`.triangles`).
+
+    Each is the collapsed patch of its triangle, its front the side of ``(B - A) x (C - A)``;
+    ``electrode``: every patch is that electrode (a conductor), or None.
+    """
+    nodes = collapse(triangles)
+    m = len(nodes)
+    elec = [[(electrode, 0.0, 1.0, 0.0, 1.0)] for _ in range(m)] if electrode is not None else []
+    return Patches(nodes, np.full(m, float(eps_behind)), np.full(m, float(eps_front)), elec)
 
 
 def electrode_width(p: Patches) -> float:
@@ -333,8 +458,8 @@ def electrode_width(p: Patches) -> float:
             area[e] += float(np.linalg.norm(np.cross(xs[0], xt[0]), axis=-1) @ np.outer(gw, gw).ravel())
             for edge, (d, c, _) in enumerate(EDGES):
                 q = p.neighbour[k, edge]
-                if q >= 0 and any(r[0] == e for r in p.electrodes[q]):
-                    continue
+                if p.collapsed[k, edge] or (q >= 0 and any(r[0] == e for r in p.electrodes[q])):
+                    continue  # a triangle's apex is no side; a side shared with the same electrode is inside it
                 ss, tt = (np.full_like(gp, c), gp) if d == 0 else (gp, np.full_like(gp, c))
                 _, xs, xt = evaluate(p.nodes[k:k + 1], ss[None], tt[None])
                 perimeter[e] += float(np.linalg.norm((xt if d == 0 else xs)[0], axis=-1) @ gw)

@@ -118,7 +118,8 @@ def panel_points(nodes, box, kind, uv):
     J = np.cross(xs, xt)
     a = np.linalg.norm(J, axis=-1)
     scale = ((box[:, 1] - box[:, 0]) * (box[:, 3] - box[:, 2]))[:, None]
-    return x, J / a[..., None], a * scale
+    with np.errstate(invalid="ignore", divide="ignore"):  # 0 / 0 at a triangle's apex (.triangles): no normal there
+        return x, J / a[..., None], a * scale
 
 
 def assemble_numpy(nodes, box, kind, xc, nc, m: int = 8, q: int = 4, n_self: int = 24):

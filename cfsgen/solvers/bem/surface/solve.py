@@ -35,8 +35,9 @@ from cfsgen.solvers.core.blas import single_threaded_blas
 from cfsgen.solvers.bem.surface.geometry import SurfaceGeometryError
 from cfsgen.solvers.bem.surface.kernels import assemble_rows, near_trees, panel_points_rows, tree_size
 from cfsgen.solvers.bem.surface.panels import Panels, build_panels
-from cfsgen.solvers.bem.surface.patches import Patches, electrode_width, mechanics_patches
+from cfsgen.solvers.bem.surface.patches import EDGES, Patches, electrode_width, mechanics_patches
 from cfsgen.solvers.bem.surface.quadrature import duffy_rule, gauss_square, weight_at, param_map
+from cfsgen.solvers.bem.surface.triangles import collapsed_area_element
 
 __all__ = ["EPS0", "KeptFactor", "SurfaceSettings", "SurfaceResult", "SurfaceSystem", "SurfaceSolver", "solve_patches"]
 
@@ -199,6 +200,7 @@ class SurfaceSystem:
                        * weight_at(param_map(0.5, p.kind[:, 1]), p.kind[:, 1]))
         self.kappa = np.where(on, 0.0, 2 * (p.eps_behind - p.eps_front) / (p.eps_behind + p.eps_front))
         self.rhs = (p.electrode[:, None] == np.arange(self.n_electrodes)[None, :]).astype(float)
+        self._apex = _collapsed_corners(patches, p)
         self._ref_geometry = None
         self._ref_geometry = self.geometry(patches.nodes)
 
@@ -221,21 +223,44 @@ class SurfaceSystem:
         centre = xm[:, 0]
         normal = nm[:, 0]
         # degenerate: the area element collapses, or the normal turns over within the panel
+        cos_f, cos_k = np.einsum("nk,nmk->nm", normal, nf), np.einsum("nk,nmk->nm", normal, nk)
+        if self._apex is not None:
+            # A corner on a collapsed edge (a triangle's apex) has area element 0 at rest and a normal 0 / 0,
+            # so it cannot enter the comparison with the rest's smallest area element: that would fire at
+            # rest, and a NaN cosine would hide a turned normal.  It is checked instead by the triangle's own
+            # area element there (the zero of the collapse divided out, .triangles.collapsed_area_element):
+            # its size against the rest's, pointwise with the same 1e-6, and its direction (the surface's
+            # normal at the apex) against the centre's.  Panels off collapsed edges (every hex27 panel) have
+            # no such corner and keep the check as it was, bit for bit.
+            i, c = self._apex[0], self._apex[1]
+            jk, cos_k = jk.copy(), cos_k.copy()
+            jk[i, c], cos_k[i, c] = np.inf, 1.0
+            g_apex = collapsed_area_element(patch_nodes[p.patch[i]], *self._apex[2:])
+            apex_area = np.linalg.norm(g_apex, axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                apex_cos = np.einsum("nk,nk->n", normal[i], g_apex) / apex_area
         jmin = np.minimum(jf.min(axis=1), jk.min(axis=1))
         area_w = (jf * fw[None]).sum(axis=1)
-        turn = np.minimum(np.einsum("nk,nmk->nm", normal, nf).min(axis=1), np.einsum("nk,nmk->nm", normal, nk).min(axis=1))
+        turn = np.minimum(cos_f.min(axis=1), cos_k.min(axis=1))
         if self._ref_geometry is not None:
-            bad = np.flatnonzero((jmin <= 1e-6 * self._ref_geometry["jmin"]) | (turn < 0.0))
+            shrunk = jmin <= 1e-6 * self._ref_geometry["jmin"]
+            ratio = jmin / self._ref_geometry["jmin"]
+            if self._apex is not None:
+                np.minimum.at(turn, i, np.nan_to_num(apex_cos, nan=-1.0))  # a vanished apex normal turns
+                np.minimum.at(ratio, i, apex_area / self._ref_geometry["apex_area"])
+                shrunk[i[apex_area <= 1e-6 * self._ref_geometry["apex_area"]]] = True
+            bad = np.flatnonzero(shrunk | (turn < 0.0))
             if bad.size:
                 k = int(bad[0])
                 raise SurfaceGeometryError(
                     "degenerate_panel", f"{bad.size} panel(s) degenerate, first {k} of patch {int(p.patch[k])} at "
-                    f"{centre[k].round(5).tolist()} m (area ratio {jmin[k] / self._ref_geometry['jmin'][k]:.3g}, "
-                    f"normal cosine {turn[k]:.3g})")
+                    f"{centre[k].round(5).tolist()} m (area ratio {ratio[k]:.3g}, normal cosine {turn[k]:.3g})")
         diam = np.max(np.linalg.norm(xk - centre[:, None, :], axis=-1), axis=1) * 2.0
         g = {"far2_x": np.ascontiguousarray(x2), "far2_w": np.ascontiguousarray(j2 * f2w[None]),
              "nodes": nodes, "centre": centre, "normal": normal, "diam": diam, "area_w": area_w,
              "far_x": np.ascontiguousarray(xf), "far_w": np.ascontiguousarray(jf * fw[None]), "jmin": jmin}
+        if self._apex is not None:
+            g["apex_area"] = apex_area
         # every entry starts from the farthest rule, its points flat (point g of panel j at g n + j)
         x, w = (g["far2_x"], g["far2_w"]) if self.settings.far2_ratio is not None else (g["far_x"], g["far_w"])
         g["farthest"] = np.ascontiguousarray(np.concatenate([x.transpose(2, 1, 0), w.T[None]]).reshape(4, -1))
@@ -252,7 +277,8 @@ class SurfaceSystem:
         J = np.empty_like(x)
         cellwise.fill(panel_points_rows, (nodes, p.box, p.kind, uv), len(p), (x, J))
         a = np.linalg.norm(J, axis=-1)
-        nrm = J / a[..., None]
+        with np.errstate(invalid="ignore", divide="ignore"):  # 0 / 0 at a triangle's apex (see geometry)
+            nrm = J / a[..., None]
         out, k = [], 0
         for r in rules:
             out.append((x[:, k:k + len(r)], nrm[:, k:k + len(r)], a[:, k:k + len(r)]))
@@ -380,6 +406,26 @@ class SurfaceSystem:
                              points=g["centre"], charge=EPS0 * g["area_w"][:, None] * c, electrode=p.electrode.copy())
 
 
+def _collapsed_corners(patches: Patches, panels: Panels) -> tuple | None:
+    """The panel corners on collapsed patch edges (a triangle's apex), or None where there is none.
+
+    Returns ``(panel, corner, s, t, d, c)``: arrays over those corners; ``corner`` numbers the
+    unit-square corners (0, 0), (1, 0), (1, 1), (0, 1) of :meth:`SurfaceSystem.geometry`, (s, t) is
+    the corner in its patch's parameters, on the edge ``s = c`` (d = 0) or ``t = c`` (d = 1).
+    """
+    if not patches.collapsed.any():
+        return None
+    box = panels.box
+    S, T = box[:, [0, 1, 1, 0]], box[:, [2, 2, 3, 3]]  # the corners' parameters (every weight map keeps 0 and 1)
+    d = np.full(S.shape, -1, dtype=np.int64)
+    c = np.zeros(S.shape)
+    for e, (de, ce, _) in reversed(list(enumerate(EDGES))):  # the first collapsed edge through a corner wins
+        on = patches.collapsed[panels.patch, e][:, None] & (np.abs((S if de == 0 else T) - ce) < 1e-12)
+        d[on], c[on] = de, ce
+    i, k = np.nonzero(d >= 0)
+    return i, k, S[i, k], T[i, k], d[i, k], c[i, k]
+
+
 def solve_patches(patches: Patches, settings: SurfaceSettings, length: float = 1.0, nodes: np.ndarray | None = None) -> SurfaceResult:
     """One solve of bare patches (test bodies): their Maxwell matrix, no readouts."""
     return SurfaceSystem(patches, settings, length).solve(nodes)
@@ -413,11 +459,17 @@ class SurfaceSolver:
         return len(self.system)
 
     def deformed_nodes(self, u: np.ndarray | None) -> np.ndarray | None:
-        """Patch nodes (n_patches, 9, 3) moved by the mechanics' nodal displacement ``u`` (n_dofs,), m."""
+        """Patch nodes (n_patches, 9, 3) moved by the mechanics' nodal displacement ``u`` (n_dofs,), m.
+
+        A triangle's patch nodes are a fixed combination of its 6 mechanics nodes
+        (``Patches.node_weights``), so they move by the same combination of their displacements.
+        """
         if u is None:
             return None
         U = np.asarray(u, float).reshape(-1, 3)
-        return self._X + U[self.patches.node_index]
+        if self.patches.node_weights is None:
+            return self._X + U[self.patches.node_index]
+        return self._X + np.einsum("ak,nkd->nad", self.patches.node_weights, U[self.patches.node_index])
 
     def solve(self, u: np.ndarray | None = None) -> SurfaceResult:
         """Maxwell matrix and readouts of the body displaced by ``u`` (None or zeros: rest).
