@@ -9,6 +9,7 @@ live in their own modules get their commands from :mod:`cfsgen.bench_cli`.
 
 from __future__ import annotations
 
+import json
 import logging
 import statistics
 import sys
@@ -186,13 +187,21 @@ def _check_outputs(out: Path, vtk: Optional[Path]) -> None:
             sim_fail(f"--vtk {vtk}: cannot write there ({err.strerror})")
 
 
+def _mechanics_mesh(ds) -> str:
+    """How the summary names the mechanics mesh: its level, or the mesh file (where the level is not used)."""
+    mesh = (json.loads(ds.attrs.get("scene_config", "{}")).get("geometry") or {}).get("mesh")
+    if mesh:
+        return f"mesh file {Path(mesh['path']).name}"
+    return describe_mechanics(ds.attrs["level"], ds.attrs.get("corner_grading", 0))
+
+
 def summary_table(ds, wall: float) -> str:
     """A short text summary of an episode dataset."""
     n = ds.sizes["frame"]
     mech_ms = 1e3 * statistics.median(ds["mechanics_time"].values.tolist())
     lines = [
         f"episode {ds.attrs['scene']}/{ds.attrs['family']}: {n} frames in {wall:.1f} s "
-        f"(mechanics {describe_mechanics(ds.attrs['level'], ds.attrs.get('corner_grading', 0))}, {ds.attrs['mechanics_dofs']} dofs)",
+        f"(mechanics {_mechanics_mesh(ds)}, {ds.attrs['mechanics_dofs']} dofs)",
         f"  Newton steps per frame: mean {ds['newton_iterations'].mean().item():.2f}, max {ds['newton_iterations'].max().item()};"
         f" factorisations per frame: mean {ds['factorisations'].mean().item():.2f};"
         f" frames that needed sub-steps: {int((ds['substeps'] > 1).sum())}; smallest det F {ds['min_jacobian'].min().item():.3f}",

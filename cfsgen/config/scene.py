@@ -406,9 +406,10 @@ class Scene(Frozen):
 
     @model_validator(mode="after")
     def _electrodes_on_faces(self) -> "Scene":
-        if "inflation" in self.families and self.geometry.chamber is None:
-            raise ValueError("families: 'inflation' needs geometry.chamber (a closed chamber to pressurise)")
-        if self.discretisation.corner_grading and self.geometry.chamber is None:
+        if "inflation" in self.families and self.geometry.chamber is None and self.geometry.mesh is None:
+            raise ValueError("families: 'inflation' needs geometry.chamber (a closed chamber to pressurise), or a "
+                             "geometry.mesh file with a 'chamber' group")
+        if self.discretisation.corner_grading and self.geometry.chamber is None and self.geometry.mesh is None:
             raise ValueError("discretisation.corner_grading: grades towards a chamber's edges, and geometry.chamber is not set")
         if self.electrodes and not self.layers:
             raise ValueError("layers: the scene has electrodes but no layer, so no readouts")

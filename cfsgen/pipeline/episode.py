@@ -131,7 +131,7 @@ def mechanics_dataset(scene: Scene, load, mech: Mechanics, frames: list[FrameRes
     ds["substeps"] = ("frame", np.array([r.substeps for r in frames]), {"units": "1", "long_name": "load sub-steps of the frame"})
     ds["mechanics_time"] = ("frame", np.array([r.time_s for r in frames]), {"units": "s", "long_name": "wall time of the mechanics solve"})
     ds["min_jacobian"] = ("frame", np.array([r.min_J for r in frames]), {"units": "1", "long_name": "smallest det F of the body"})
-    if scene.geometry.chamber is None:
+    if load.family != "inflation":  # the tip's loads (a body may have a chamber it does not pressurise)
         ds["tip_force"] = (("frame", "component"), np.array([_applied_force(r) for r in frames]), {"units": "N", "long_name": "force applied to the tip"})
         ds["tip_displacement"] = (("frame", "component"), 1e3 * np.array([r.tip_displacement for r in frames]), {"units": "mm", "long_name": "displacement of the tip-face centroid"})
         if frames and frames[0].plate_force is not None:

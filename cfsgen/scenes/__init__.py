@@ -201,16 +201,23 @@ def load_scene(path: str | Path) -> Scene:
     The file either holds a complete scene, or names a built-in scene with
     ``base = "arm"`` and overrides some of its tables (merged recursively).
     A relative ``geometry.mesh.path`` is relative to the TOML file's folder (made absolute here,
-    so that a worker process in another folder reads the same file).
+    so that a worker process in another folder reads the same file).  A file that sets
+    ``geometry.mesh`` over a base drops the base's ``geometry.chamber`` (the file's 'chamber'
+    group is the chamber).
     """
     path = Path(path)
     data = read_toml(path, "config file")
     base = data.pop("base", None)
     if base is not None:
         try:
-            data = merge_tables(builtin_scene(base).model_dump(mode="python"), data)
+            base_data = builtin_scene(base).model_dump(mode="python")
         except KeyError as err:
             raise ConfigError(f"invalid configuration in {path}:\n  base: {err.args[0]}") from None
+        if isinstance(data.get("geometry"), dict) and "mesh" in data["geometry"]:
+            # a body from a file takes its chamber from the file's 'chamber' group, and TOML cannot
+            # unset the base's box chamber (it has no null)
+            base_data["geometry"].pop("chamber", None)
+        data = merge_tables(base_data, data)
     mesh = data.get("geometry", {}).get("mesh") if isinstance(data.get("geometry"), dict) else None
     if isinstance(mesh, dict) and isinstance(mesh.get("path"), str) and mesh["path"] and not Path(mesh["path"]).is_absolute():
         data["geometry"] = {**data["geometry"], "mesh": {**mesh, "path": str((path.parent / mesh["path"]).absolute())}}

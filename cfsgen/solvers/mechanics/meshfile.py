@@ -205,12 +205,16 @@ def scene_body_mesh(scene: Scene) -> BodyMesh:
     """The body mesh of ``scene``'s ``geometry.mesh`` file, checked against the scene.
 
     Besides :func:`read_mesh_file`'s checks: every electrode a layer names
-    is a group of the file, and ``geometry.body`` is the mesh's bounding box.
+    is a group of the file, ``geometry.body`` is the mesh's bounding box, and
+    a scene with the ``inflation`` family has a ``chamber`` group.
     """
     spec = scene.geometry.mesh
     if spec is None:
         raise ValueError(f"scene {scene.name!r} names no mesh file (geometry.mesh)")
     body = read_mesh_file(spec.path, spec.unit)
+    if "inflation" in scene.families and "chamber" not in body.boundaries:
+        raise MeshFileError(f"mesh file {spec.path}: the scene's families include 'inflation', and the file has no "
+                            "'chamber' group (the closed inner surface to pressurise)")
     n = len(body.electrode_names)
     for k, layer in enumerate(scene.layers):
         missing = [e for e in layer if e > n]

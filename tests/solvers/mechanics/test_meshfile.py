@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from skfem import MeshHex
 
-from cfsgen.config import Bending, ConfigError, merge_tables, validate_scene
+from cfsgen.config import Bending, ConfigError, Discretisation, merge_tables, validate_scene
 from cfsgen.scenes import arm, load_scene
 from cfsgen.solvers.mechanics import Mechanics
 from cfsgen.solvers.mechanics.mesh import BodyMesh, _named_boundaries, body_mesh, tetrahedral_body
@@ -422,6 +422,53 @@ def test_chamber_that_is_not_closed(tmp_path, small):
     g["chamber"] = g.pop("electrode_16")  # an open patch of the outer surface
     write_mesh_file(small, tmp_path / "bad.msh", groups=g)
     assert "physical group 'chamber' is not a closed surface" in refused(tmp_path / "bad.msh")
+
+
+def _actuator_file_scene(path):
+    from cfsgen.scenes import actuator
+
+    sc = actuator().model_copy(update={"discretisation": Discretisation(level=0, corner_grading=0)})
+    return sc, validate_scene(merge_tables(sc.model_dump(mode="python"), {
+        "electrodes": [], "layers": [], "geometry": {"chamber": None, "mesh": {"path": str(path), "unit": "mm"}}}))
+
+
+def test_actuator_from_a_file_inflates_as_the_builtin_actuator(tmp_path):
+    """Inflation on a body from a file (its 'chamber' group pressurised by the gas law): the actuator's
+    level-0 mesh through a file gives the built-in actuator's pressure and volume bit for bit; split
+    into tetrahedra (same 9,234 dofs) it inflates too, stiffer: the nearly incompressible rubber
+    (nu = 0.49) locks fully integrated tetrahedra.  Measured at frames 4 and 8 of 8 (BENCHMARKS.md,
+    "Any soft body: tetrahedra"): volume within 0.034 %, pressure 27 % and 29 % high (8 % on the
+    level-1 mesh, where the hexahedra themselves move 5 %)."""
+    from cfsgen.config import Inflation
+
+    body = body_mesh(_actuator_file_scene(tmp_path / "a.msh")[0])
+    load = Inflation(frames=8)
+
+    def run(sc):
+        return np.array([(f.pressure, f.chamber_volume) for f in Mechanics(sc).episode(load) if f.frame in (4, 8)])
+
+    for kind, b in (("hex", body), ("tet", tetrahedral_body(body))):
+        path = tmp_path / f"actuator-{kind}.msh"
+        write_mesh_file(b, path, "mm", groups={k: b.boundaries[k] for k in ("clamp", "tip", "chamber")})
+        builtin, from_file = _actuator_file_scene(path)
+        got = run(from_file)
+        if kind == "hex":
+            ref = run(builtin)
+            assert np.array_equal(got, ref)
+        else:
+            assert np.all(np.abs(got[:, 1] / ref[:, 1] - 1) < 5e-4)
+            assert np.all((got[:, 0] > ref[:, 0]) & (got[:, 0] < 1.35 * ref[:, 0]))
+
+
+def test_inflation_needs_a_chamber_group(tmp_path, small):
+    path = tmp_path / "arm.msh"
+    write_mesh_file(small, path)
+    sc = validate_scene(merge_tables(file_scene(path, "m").model_dump(mode="python"),
+                                     {"families": ["bending", "inflation"]}))
+    with pytest.raises(MeshFileError, match="families include 'inflation', and the file has no 'chamber' group"):
+        scene_body_mesh(sc)
+    with pytest.raises(ConfigError, match="'inflation' needs geometry.chamber"):  # a box without a chamber
+        validate_scene(merge_tables(arm().model_dump(mode="python"), {"families": ["bending", "inflation"]}))
 
 
 def test_scene_checks_layers_and_bounding_box(tmp_path, small):
