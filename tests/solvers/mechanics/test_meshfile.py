@@ -394,9 +394,9 @@ def test_tetrahedral_arm_bends_as_the_builtin_arm(tmp_path):
     assert mech.field.n_local == 10 and mech.n_dofs == 4851
     tip = np.array([f.tip_displacement for f in mech.episode(load)])
     assert np.abs(ref[-1]).max() > 0.1  # m: the tip moved
-    err = np.linalg.norm(tip - ref, axis=1) / np.linalg.norm(ref, axis=1)
-    assert err[1:].max() < 1e-3, err
-    assert err[1:].max() > 1e-7  # different elements: not the same numbers
+    err = np.linalg.norm(tip[1:] - ref[1:], axis=1) / np.linalg.norm(ref[1:], axis=1)  # frame 0 is the rest
+    assert err.max() < 1e-3, err
+    assert err.max() > 1e-7  # different elements: not the same numbers
 
 
 def test_boundary_not_closed(tmp_path, small):
