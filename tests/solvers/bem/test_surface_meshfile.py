@@ -183,12 +183,20 @@ def test_bare_faces_are_refined_towards_an_electrode_face_edge(small):
     h_edge wide across it (before the panel builder looked across patch edges: the whole face, 36 mm
     on the level-2 arm against h_edge 7.5 mm), the electrode face's carry the r^-1/2 weight there."""
     solver = SurfaceSolver(small.scene, small, surface_settings("surface"))
-    p, pan = solver.patches, solver.system.panels
     h_edge = solver.settings.h_edge * solver.system.length
+    assert refined_electrode_sides(solver.patches, solver.system.panels, h_edge) >= 2 * 16 * 4  # each electrode's four sides, from both faces
+
+
+def refined_electrode_sides(p, pan, h_edge: float) -> int:
+    """How many patch edges between an electrode and another face there are; asserting that on both
+    sides the panels along each are at most ``h_edge`` (m) wide across it, and that the electrode's
+    panels there carry the r^-1/2 weight towards it.  Collapsed edges (a triangle's apex) are no edges."""
     L = p.lengths()
     seen = 0
     for k in range(len(p)):
         for e, (d, c, _) in enumerate(EDGES):
+            if p.collapsed[k, e]:
+                continue
             mine, theirs = {r[0] for r in p.electrodes[k]}, {r[0] for r in p.electrodes[p.neighbour[k, e]]}
             if mine == theirs:
                 continue
@@ -199,7 +207,7 @@ def test_bare_faces_are_refined_towards_an_electrode_face_edge(small):
             if mine:
                 assert np.all(pan.kind[sel[touch], d] != W_NONE)
             seen += 1
-    assert seen >= 2 * 16 * 4  # each electrode's four sides, from both faces
+    return seen
 
 
 # ------------------------------------------------------------------ the done-when check

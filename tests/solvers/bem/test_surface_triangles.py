@@ -288,33 +288,18 @@ def test_tet_box_panels_refine_towards_electrode_sides_not_apexes(tet_box):
     """Panels of the tet box (default settings): across every triangle side between an electrode and
     another face at most h_edge wide on both sides, the electrode's panels there r^-1/2 weighted towards it;
     no feature line along a collapsed edge and no panel weighted towards an apex (t = 1)."""
-    from cfsgen.solvers.bem.surface.panels import W_BOTH, W_HI, W_NONE, features
-    from cfsgen.solvers.bem.surface.patches import EDGES
+    from cfsgen.solvers.bem.surface.panels import W_BOTH, W_HI, features
+    from tests.solvers.bem.test_surface_meshfile import refined_electrode_sides
 
     p = body_patches(tet_box, EPS_R)
     sysm = SurfaceSystem(p, SurfaceSettings(), electrode_width(p))
-    pan, L = sysm.panels, p.lengths()
+    pan = sysm.panels
     h_edge = SurfaceSettings().h_edge * sysm.length
     at_apex = np.abs(pan.box[:, 3] - 1.0) < 1e-12
     assert at_apex.any() and not np.isin(pan.kind[at_apex, 1], (W_HI, W_BOTH)).any()
     for k in range(len(p)):
         assert all(not (d == 1 and c == 1.0) for d, c, *_ in features(p, k))  # nothing along the collapsed edge
-    seen = 0
-    for k in range(len(p)):
-        for e, (d, c, _) in enumerate(EDGES):
-            if p.collapsed[k, e]:
-                continue
-            mine, theirs = {r[0] for r in p.electrodes[k]}, {r[0] for r in p.electrodes[p.neighbour[k, e]]}
-            if mine == theirs:
-                continue
-            sel = np.flatnonzero(pan.patch == k)
-            lo, hi = pan.box[sel, 2 * d], pan.box[sel, 2 * d + 1]
-            touch = (np.abs(lo - c) < 1e-9) | (np.abs(hi - c) < 1e-9)
-            assert np.max((hi - lo)[touch]) * L[k, d] <= h_edge * (1 + 1e-9)
-            if mine:
-                assert np.all(pan.kind[sel[touch], d] != W_NONE)
-            seen += 1
-    assert seen == 4 * 4 * 2  # each electrode's 4 sides (2 triangle sides each), from both faces
+    assert refined_electrode_sides(p, pan, h_edge) == 4 * 4 * 2  # each electrode's 4 sides (2 triangle sides each), from both faces
 
 
 def test_tet_box_maxwell_matrix_and_the_same_box_of_hex27_patches(box_K):
