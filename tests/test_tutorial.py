@@ -16,6 +16,7 @@ except (ImportError, OSError) as err:
     pytest.skip(f"gmsh does not import here ({err})", allow_module_level=True)
 
 SCRIPT = REPO / "docs" / "tutorial_trunk.py"
+TETS = REPO / "docs" / "tutorial_arm_tets.py"
 
 
 def _build(tmp_path, cell_mm: float):
@@ -83,3 +84,63 @@ def test_the_tutorial_commands_simulate_generate_and_train(tmp_path):
                                     "--no-figures"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "runs" / "metrics.json").is_file()
+
+
+def _build_tets(tmp_path, cell_mm: float = 40.0):
+    res = subprocess.run([sys.executable, str(TETS), "--out", str(tmp_path / "arm_tets.msh"), "--cell-mm", str(cell_mm)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return tmp_path / "arm_tets.toml"
+
+
+@needs_checkout
+def test_the_tetrahedra_script_builds_the_arm_that_cfsgen_reads(tmp_path):
+    """gmsh's own unstructured 10-node tetrahedra of the box arm, its electrodes fused into the side faces:
+    every check of docs/meshes.md passes, and the 16 electrodes are 30 mm x 105 mm, unions of triangles."""
+    from cfsgen.resolve import resolve_scene
+    from cfsgen.solvers.bem.surface.patches import mechanics_patches
+    from cfsgen.solvers.mechanics import Mechanics
+
+    scene = resolve_scene(None, _build_tets(tmp_path)).scene
+    mech = Mechanics(scene)
+    assert type(mech.body.mesh).__name__ == "MeshTet1" and mech.field.n_local == 10
+    patches = mechanics_patches(scene, mech)
+    area = np.zeros(16)
+    for k, rects in enumerate(patches.electrodes):
+        for e, *_ in rects:
+            a, b, c = patches.nodes[k][[0, 2, 6]]  # a triangle's vertices A, B, C (its patch is collapsed onto C)
+            area[e] += 0.5 * np.linalg.norm(np.cross(b - a, c - a))
+    assert np.allclose(area, 0.030 * 0.105, rtol=1e-9)
+
+
+@pytest.mark.slow
+@needs_checkout
+def test_gmsh_tetrahedra_give_the_builtin_arms_tip_and_readouts(tmp_path):
+    """The paper's bending at frames 20 and 40 (two load steps), level 'surface': gmsh's tetrahedra at
+    40 mm (1,741 cells, 9,948 dofs) against the built-in arm.  Measured: tip 0.0097 % and 0.0153 % of
+    |tip| (the built-in arm's own distance from level 4: 0.016 %, 0.023 %); rest readouts 2.0 % apart
+    (both levels' own rest errors are 0.5-0.9 %, BENCHMARKS.md "Any soft body: tetrahedra"); c 0.48 % of
+    the largest |c|, 0.25 % at 'surface-x2' (the built-in arm's mechanics mesh alone: 0.25 %).
+    Bounds: 1.5x the measured."""
+    from cfsgen.config import Bending
+    from cfsgen.resolve import resolve_scene
+    from cfsgen.scenes import arm
+    from cfsgen.solvers.bem.surface import SurfaceSolver
+    from cfsgen.solvers.bem.surface_levels import surface_settings
+    from cfsgen.solvers.mechanics import Mechanics
+
+    load = Bending(vx=20 * -0.613, vy=20 * -3.953, frames=2)
+
+    def run(scene):
+        mech = Mechanics(scene)
+        frames = list(mech.episode(load))[1:]
+        solver = SurfaceSolver(scene, mech, surface_settings("surface"))
+        C = np.array([solver.solve(None).C] + [solver.solve(f.u).C for f in frames])
+        return np.array([f.tip_displacement for f in frames]), C
+
+    (tip_a, A), (tip_b, B) = run(arm()), run(resolve_scene(None, _build_tets(tmp_path)).scene)
+    assert np.max(np.linalg.norm(tip_b - tip_a, axis=1) / np.linalg.norm(tip_a, axis=1)) < 2.3e-4
+    assert np.max(np.abs(B[0] / A[0] - 1)) < 0.03
+    cA, cB = A[1:] / A[0] - 1, B[1:] / B[0] - 1
+    assert np.abs(cA).max() > 0.09
+    assert np.max(np.abs(cB - cA)) < 0.0072 * np.abs(cA).max()
