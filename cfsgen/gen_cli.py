@@ -236,7 +236,8 @@ def generate(
     where = scheduler or f"{workers} local worker(s)"
     if not quiet:
         typer.echo(f"{cfg.scene.name}/{cfg.family}: {cfg.episodes} episodes, seed {cfg.seed}, "
-                   f"level {cfg.scene.discretisation.level}"
+                   + (f"mesh file {Path(cfg.scene.geometry.mesh.path).name}" if cfg.scene.geometry.mesh is not None
+                      else f"level {cfg.scene.discretisation.level}")
                    + (f", electrostatics {cfg.scene.discretisation.electrostatics_level}" if cfg.capacitance else "")
                    + f", on {where} -> {cfg.folder}", err=True)
     bar = _Bar(f"{cfg.scene.name}/{cfg.family}", disable=quiet)

@@ -71,6 +71,9 @@ def build(cell_mm: float) -> None:
     gmsh.option.setNumber("Mesh.SecondOrderIncomplete", 0)  # complete second order: 10-node tetrahedra
     gmsh.option.setNumber("Mesh.SecondOrderLinear", 1)  # straight-sided cells (the faces are planes)
     gmsh.model.mesh.generate(3)
+    tets, _ = gmsh.model.mesh.getElementsByType(11)  # 10-node tetrahedra
+    quality = gmsh.model.mesh.getElementQualities(tets, "minSICN")
+    print(f"{len(tets)} tetrahedra, smallest scaled Jacobian {quality.min():.2f}")
 
 
 def _centre(surface: int) -> tuple[float, float, float]:

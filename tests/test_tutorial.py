@@ -111,6 +111,12 @@ def test_the_tetrahedra_script_builds_the_arm_that_cfsgen_reads(tmp_path):
             a, b, c = patches.nodes[k][[0, 2, 6]]  # a triangle's vertices A, B, C (its patch is collapsed onto C)
             area[e] += 0.5 * np.linalg.norm(np.cross(b - a, c - a))
     assert np.allclose(area, 0.030 * 0.105, rtol=1e-9)
+    from cfsgen.plots.vtk import write_vtk_series
+
+    files = write_vtk_series(scene, [(0, np.zeros(mech.n_dofs))], tmp_path / "vtk")  # ParaView files of a tetrahedral body
+    import meshio
+
+    assert meshio.read(str(files[0])).cells_dict["tetra"].shape == (mech.field.n_cells, 4)
 
 
 @pytest.mark.slow

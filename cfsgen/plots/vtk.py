@@ -1,8 +1,9 @@
 """The deformed body per frame as VTU files (meshio), for stepping through in ParaView.
 
-Each frame's file holds the body's hexahedra at their deformed vertex
+Each frame's file holds the body's hexahedra (or tetrahedra) at their deformed vertex
 positions with the displacement (m) as point data, and the electrodes as
-polylines (cell data ``electrode``, 1-based) on the deformed surface.  A
+polylines (cell data ``electrode``, 1-based) on the deformed surface (the
+built-in scenes' electrode rectangles; a body from a mesh file has none).  A
 ``.pvd`` collection indexes the frames.
 """
 
@@ -40,7 +41,10 @@ def write_vtk_series(scene: Scene, fields: list[tuple[int, np.ndarray]], folder:
     mesh = mech.body.mesh
     nv = mesh.nvertices
     outlines = electrode_outlines(scene)
-    order = vtk_hex_order(mesh)
+    from cfsgen.solvers.core.fem import is_tetrahedral
+
+    # the cells by their corners: VTK's linear tetrahedron takes skfem's corner order as it is
+    cells = ("tetra", mesh.t.T) if is_tetrahedral(mesh) else ("hexahedron", mesh.t.T[:, vtk_hex_order(mesh)])
     written = []
     for frame, u in fields:
         U = u.reshape(-1, 3)[:nv]  # skfem's Q2 numbering starts with the mesh vertices
@@ -56,12 +60,11 @@ def write_vtk_series(scene: Scene, fields: list[tuple[int, np.ndarray]], folder:
             off += m
         all_pts = np.vstack([pts, *line_pts])
         disp = np.vstack([U, np.zeros((all_pts.shape[0] - nv, 3))])
-        out = meshio.Mesh(
-            all_pts,
-            [("hexahedron", mesh.t.T[:, order]), ("line", np.vstack(line_cells))],
-            point_data={"displacement": disp},
-            cell_data={"electrode": [np.zeros(mesh.nelements, dtype=int), np.concatenate(line_ids)]},
-        )
+        blocks, ids = [cells], [np.zeros(mesh.nelements, dtype=int)]
+        if line_cells:  # a body from a mesh file has no electrode rectangles to outline
+            blocks.append(("line", np.vstack(line_cells)))
+            ids.append(np.concatenate(line_ids))
+        out = meshio.Mesh(all_pts, blocks, point_data={"displacement": disp}, cell_data={"electrode": ids})
         target = folder / f"frame_{frame:04d}.vtu"
         with atomic_path(target, suffix=".vtu") as tmp:
             meshio.write(tmp, out, file_format="vtu")

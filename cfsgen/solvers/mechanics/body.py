@@ -8,18 +8,21 @@ tangents at a displacement, and the dead gravity load.
 
 from __future__ import annotations
 
+import logging
 from typing import Callable, NamedTuple
 
 import numpy as np
 from skfem import MeshHex
 
-from cfsgen.config import Material
+from cfsgen.config import ConfigError, Material
 from cfsgen.solvers.core.fem import ReferenceField, is_tetrahedral, reference_field
 from cfsgen.solvers.mechanics.kernels import element_forces, scatter_vector
 from cfsgen.solvers.mechanics.law_kernels import element_forces_for
 from cfsgen.solvers.mechanics.materials import material_law, volumetric_split
 
-__all__ = ["GRAVITY", "REDUCED_QUADRATURE_ORDER", "QuadratureTerm", "integration_terms", "internal_forces", "Solid"]
+log = logging.getLogger(__name__)
+
+__all__ = ["GRAVITY", "TET_QUADRATURE_ORDERS", "REDUCED_QUADRATURE_ORDER", "QuadratureTerm", "integration_terms", "internal_forces", "Solid"]
 
 GRAVITY = 9.81  # m/s^2, along -z
 # Exact degree of the reduced rule of selective reduced integration: 2x2x2
@@ -34,6 +37,10 @@ REDUCED_QUADRATURE_ORDER = 3
 # integration; the one-point rule (one volumetric constraint per cell, P2/P0)
 # is far too soft on coarse meshes and does not converge monotonically
 # (a nu = 0.49 cantilever: BENCHMARKS.md, "Any soft body: tetrahedra").
+# The degrees whose skfem rule on the tetrahedron has only positive weights, of those a config
+# may ask (3 to 9): the rules of degree 3, 4, 8 and 9 have negative weights, with which the
+# discrete energy need not be positive under large strain.
+TET_QUADRATURE_ORDERS = (5, 6, 7)
 
 
 class QuadratureTerm(NamedTuple):
@@ -53,6 +60,14 @@ def integration_terms(mesh: MeshHex, material: Material, quadrature_order: int =
     volumetric part at 2x2x2 Gauss (tetrahedra: always one term, see above).  The first term's field is the full-rule
     field.  Both fields are reference-geometry data, computed here once.
     """
+    if is_tetrahedral(mesh):
+        if quadrature_order not in TET_QUADRATURE_ORDERS:
+            raise ConfigError(f"discretisation.quadrature_order: {quadrature_order} on tetrahedra is a rule with negative "
+                              f"weights; use one of {', '.join(map(str, TET_QUADRATURE_ORDERS))} (5 is the default)")
+        if sri and volumetric_split(material) is not None:
+            log.warning("tetrahedra are integrated in full: selective reduced integration applies to hexahedra only, and a "
+                        "nearly incompressible law locks on tetrahedra (the actuator's rubber: pressure 27-29 %% high on "
+                        "its level-0 mesh); mesh such a body with hexahedra")
     full = reference_field(mesh, intorder=quadrature_order)
     split = volumetric_split(material) if sri and not is_tetrahedral(mesh) else None
     if split is None:

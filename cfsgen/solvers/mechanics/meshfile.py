@@ -277,7 +277,10 @@ def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: d
         raise ValueError(f"write_mesh_file: groups {lost} share every face with a later group; such files are not written")
     out = meshio.Mesh(points, cells, point_data={"gmsh:dim_tags": dim_tags},
                       cell_data={"gmsh:physical": physical, "gmsh:geometrical": entity}, field_data=field_data)
-    meshio.write(str(path), out, file_format="gmsh", binary=False)
+    from cfsgen.io import atomic_path
+
+    with atomic_path(Path(path), suffix=".msh") as tmp:  # never a half-written mesh where a finished one is expected
+        meshio.write(str(tmp), out, file_format="gmsh", binary=False)
 
 
 def _tetra10_cells(mesh: MeshTet, groups: dict[str, np.ndarray], unit: str):
@@ -448,8 +451,11 @@ def _check_elements(X: np.ndarray, cells: np.ndarray, kind: _Kind, bad, unit: st
     flat = np.any(det <= tol, axis=1)
     if flat.any():
         k = int(np.argmax(flat))
+        hint = ("; flat tetrahedra (slivers) come from the mesher: in gmsh try Mesh.Optimize = 1, "
+                "Mesh.OptimizeNetgen = 1 or another Mesh.Algorithm3D" if kind is _TET else "")
         raise bad(f"{np.count_nonzero(flat)} degenerate element(s) (zero volume at a node: collapsed edges or faces), "
-                  f"the first is {kind.name} {k + 1} of the 'body' group, centred at {_where(corners[k].mean(0), unit)}")
+                  f"the first is {kind.name} {k + 1} of the 'body' group, centred at {_where(corners[k].mean(0), unit)}"
+                  + hint)
     off = np.max(np.linalg.norm(P - np.einsum("qa,eai->eqi", kind.straight_map, corners), axis=2), axis=1) / size
     return cells[:, :kind.corners], bool(np.any(off > tol))
 

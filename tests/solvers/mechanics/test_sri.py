@@ -237,14 +237,21 @@ def test_mechanics_switch():
     assert len(integration_terms(body_mesh(nh).mesh, nh.material)) == 1
 
 
-def test_tetrahedra_are_integrated_in_full():
+def test_tetrahedra_are_integrated_in_full(caplog):
     """10-node tetrahedra take one term, the whole law at the full rule, with or without SRI
-    (cfsgen/solvers/mechanics/body.py says why)."""
+    (cfsgen/solvers/mechanics/body.py says why), and say so for a split law; a rule with negative
+    weights is refused, naming the field."""
+    from cfsgen.config import ConfigError
     from tests.solvers.mechanics.test_kernels import _distorted_tets
 
-    terms = integration_terms(_distorted_tets(), OGDEN, sri=True)
+    with caplog.at_level("WARNING"):
+        terms = integration_terms(_distorted_tets(), OGDEN, sri=True)
     assert len(terms) == 1 and terms[0].field.n_local == 10 and terms[0].field.w.shape[1] == 14
     assert terms[0].field.volume == pytest.approx(1e-3, rel=1e-13)
+    assert "tetrahedra are integrated in full" in caplog.text
+    for order in (3, 4, 8, 9):
+        with pytest.raises(ConfigError, match=f"discretisation.quadrature_order: {order} on tetrahedra"):
+            integration_terms(_distorted_tets(), OGDEN, quadrature_order=order)
 
 
 # ------------------------------------------------------------------ locking

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cfsgen.solvers.bem.surface.geometry import NODES_1D, evaluate
+from cfsgen.solvers.core.fem import is_tetrahedral
 from cfsgen.solvers.bem.surface.triangles import TRIANGLE_CORNERS, TRIANGLE_FLIP, TRIANGLE_WEIGHTS, collapse
 
 __all__ = ["Patches", "mechanics_patches", "body_patches", "electrode_width", "box_patches", "sphere_patches", "disc_patches",
@@ -280,7 +281,7 @@ def mechanics_patches(scene, mechanics) -> Patches:
     if not scene.electrodes:
         return body_patches(mechanics, float(scene.material.eps_r))
     mesh = mechanics.body.mesh
-    if mesh.facets.shape[0] != 4:
+    if is_tetrahedral(mesh):
         raise ValueError("mechanics_patches: electrode rectangles are clipped to a hexahedral mesh's faces; a "
                          "tetrahedral body's electrodes are its mesh's electrode_<n> faces (scene.electrodes = [])")
     X = np.asarray(mechanics.field.X)
@@ -349,7 +350,7 @@ def body_patches(mechanics, eps_r: float) -> Patches:
     """
     body = mechanics.body
     mesh = body.mesh
-    if mesh.facets.shape[0] == 3:
+    if is_tetrahedral(mesh):
         return _tet_patches(mechanics, eps_r)
     basis = mechanics.field.basis
     X = np.asarray(mechanics.field.X)
