@@ -339,6 +339,8 @@ def test_curved_tetrahedra_are_carried(tmp_path, small_tets):
     write_cells(tmp_path / "curved.msh", m.points, blocks_of(m))
     back = read_mesh_file(tmp_path / "curved.msh", "m")
     assert type(back.mesh).__name__ == "MeshTet2"
+    straight = read_mesh_file(path, "m")
+    assert all(np.array_equal(back.boundaries[k], v) for k, v in straight.boundaries.items())  # the same faces
     assert np.min(np.linalg.norm(back.mesh.doflocs.T - m.points[node], axis=1)) < 1e-15  # where the file puts it
 
 
