@@ -19,12 +19,17 @@ SCRIPT = REPO / "docs" / "tutorial_trunk.py"
 TETS = REPO / "docs" / "tutorial_arm_tets.py"
 
 
-def _build(tmp_path, cell_mm: float):
+def _run_script(script, mesh, cell_mm: float):
+    """Run a tutorial script writing ``mesh``; returns the scene config it writes beside it."""
     # a fresh interpreter: gmsh keeps one global model per process
-    res = subprocess.run([sys.executable, str(SCRIPT), "--out", str(tmp_path / "trunk.msh"), "--cell-mm", str(cell_mm)],
+    res = subprocess.run([sys.executable, str(script), "--out", str(mesh), "--cell-mm", str(cell_mm)],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    return tmp_path / "trunk.toml"
+    return mesh.with_suffix(".toml")
+
+
+def _build(tmp_path, cell_mm: float):
+    return _run_script(SCRIPT, tmp_path / "trunk.msh", cell_mm)
 
 
 @needs_checkout
@@ -87,10 +92,7 @@ def test_the_tutorial_commands_simulate_generate_and_train(tmp_path):
 
 
 def _build_tets(tmp_path, cell_mm: float = 40.0):
-    res = subprocess.run([sys.executable, str(TETS), "--out", str(tmp_path / "arm_tets.msh"), "--cell-mm", str(cell_mm)],
-                         capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr
-    return tmp_path / "arm_tets.toml"
+    return _run_script(TETS, tmp_path / "arm_tets.msh", cell_mm)
 
 
 @needs_checkout
