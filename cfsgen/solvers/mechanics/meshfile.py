@@ -274,7 +274,9 @@ def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: d
         dim_tags[owned] = (2, tag)  # each group's entity owns its faces' nodes that no other group's faces hold
     lost = [name for name, (tag, _) in field_data.items() if tag > 1 and not np.any(np.all(dim_tags == (2, tag), axis=1))]
     if lost:  # meshio gives an entity one physical group, and an entity lives on its own nodes
-        raise ValueError(f"write_mesh_file: groups {lost} share every face with a later group; such files are not written")
+        raise ValueError(f"write_mesh_file: groups {lost} have no node that no other group's faces hold (a quadrilateral's "
+                         "centre, a triangle's edge node), which a gmsh file needs to give each group its own entity; "
+                         "such files are not written")
     out = meshio.Mesh(points, cells, point_data={"gmsh:dim_tags": dim_tags},
                       cell_data={"gmsh:physical": physical, "gmsh:geometrical": entity}, field_data=field_data)
     from cfsgen.io import atomic_path
@@ -494,11 +496,12 @@ def _check_closed(mesh: MeshHex, boundary: np.ndarray, bad, unit: str) -> None:
                   f"in pairs at the same place (volumes meshed apart whose nodes are not merged, e.g. near "
                   f"{_where(at, unit)}); glue them in gmsh (BooleanFragments, or Coherence) and mesh again")
     edges = _facet_edges(mesh, boundary)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
     if np.any(counts != 2):
+        at = mesh.p[:, uniq[np.argmax(counts != 2)]].mean(axis=1) / UNIT_SCALE[unit]
         raise bad(f"the body's boundary is not a closed surface: {np.count_nonzero(counts != 2)} of its edges lie on "
                   "other than two boundary faces (bodies touching along an edge, or elements that do not share "
-                  "their faces' nodes)")
+                  f"their faces' nodes, e.g. near {_where(at, unit)})")
 
 
 def _facet_edges(mesh: MeshHex | MeshTet, facets: np.ndarray) -> np.ndarray:

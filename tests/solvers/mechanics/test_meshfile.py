@@ -419,6 +419,24 @@ def test_boundary_not_closed(tmp_path, small):
     assert "near (-0.0325, -0.0325, -0.5) m" in msg
 
 
+def test_bodies_touching_along_an_edge(tmp_path):
+    """Two cubes of tetrahedra that share only an edge: the boundary is not a closed surface (4 faces on
+    that edge), and the message says where."""
+    x = np.array([0.0, 1.0, 2.0])
+    p = np.array([[a, b, c] for c in (0.0, 1.0) for b in x for a in x]).T  # a 3 x 3 x 2 grid of points
+    node = {tuple(v): k for k, v in enumerate(p.T)}
+    cube = lambda o: [node[(o[0] + i, o[1] + j, o[2] + k)] for (i, j, k) in
+                      ((0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1))]
+    hexes = MeshHex(p, np.array([cube((0, 0, 0)), cube((1, 1, 0))]).T).remove_unused_nodes()
+    body = tetrahedral_body(BodyMesh(mesh=hexes, boundaries={}))
+    bf = body.mesh.boundary_facets()
+    z = body.mesh.p[2, body.mesh.facets[:, bf]].mean(axis=0)
+    write_mesh_file(body, tmp_path / "bad.msh", groups={"clamp": bf[z < 1e-9], "tip": bf[z > 1 - 1e-9]})
+    msg = refused(tmp_path / "bad.msh")
+    assert "the body's boundary is not a closed surface: 1 of its edges lie on other than two boundary faces" in msg
+    assert "near (1, 1, " in msg
+
+
 def test_chamber_that_is_not_closed(tmp_path, small):
     g = _groups(small)
     g["chamber"] = g.pop("electrode_16")  # an open patch of the outer surface
