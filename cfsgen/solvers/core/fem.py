@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from skfem import Basis, ElementHex2, ElementTetP2, FacetBasis, MeshHex, MeshHex2, MeshTet, MeshTet2
 
 __all__ = ["ReferenceField", "FacetField", "reference_field", "facet_field", "csr_pattern", "is_curved", "is_tetrahedral",
-           "quadratic_element"]
+           "quadratic_element", "side_nodes"]
 
 
 @dataclass(frozen=True)
@@ -116,6 +116,21 @@ def quadratic_element(mesh):
     if isinstance(mesh, MeshHex):
         return ElementHex2()
     raise TypeError(f"the mechanics needs a hexahedral or tetrahedral mesh, not {type(mesh).__name__}")
+
+
+def side_nodes(mesh, basis: Basis, corners: np.ndarray, sides) -> np.ndarray:
+    """The quadratic field's node on each side of each facet: (n_facets, len(sides)) dof numbers.
+
+    ``corners`` (k, n_facets) are the facets' vertex numbers, ``sides`` pairs (k0, k1) of rows of it:
+    the side from corner k0 to corner k1, a mesh edge, whose node is ``basis``'s edge dof there.
+    """
+    edge_of = {(int(a), int(b)): k for k, (a, b) in enumerate(np.sort(mesh.edges, axis=0).T)}
+    edge = basis.edge_dofs[0]
+    out = np.empty((corners.shape[1], len(sides)), dtype=np.int64)
+    for j, (k0, k1) in enumerate(sides):
+        lo, hi = np.minimum(corners[k0], corners[k1]), np.maximum(corners[k0], corners[k1])
+        out[:, j] = edge[[edge_of[(int(u), int(v))] for u, v in zip(lo, hi)]]
+    return out
 
 
 def reference_field(mesh: MeshHex | MeshTet, intorder: int = 5) -> ReferenceField:

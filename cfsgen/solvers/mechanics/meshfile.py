@@ -36,7 +36,7 @@ from skfem import ElementHex2, ElementTetP2, MeshHex, MeshHex2, MeshTet, MeshTet
 from skfem.quadrature import get_quadrature
 from skfem.refdom import RefTet
 
-from cfsgen.solvers.core.fem import is_curved, is_tetrahedral
+from cfsgen.solvers.core.fem import is_curved, is_tetrahedral, side_nodes
 
 from cfsgen.config import ConfigError, Scene
 from cfsgen.solvers.mechanics.mesh import BodyMesh
@@ -297,14 +297,11 @@ def _tetra10_cells(mesh: MeshTet, groups: dict[str, np.ndarray], unit: str):
     basis = Basis(mesh, ElementTetP2(), intorder=1)
     points = (mesh.doflocs if is_curved(mesh) else basis.doflocs).T / UNIT_SCALE[unit]
     tetra10 = basis.element_dofs.T.astype(np.int64)  # skfem's local order is meshio's
-    edge_of = {(int(a), int(b)): k for k, (a, b) in enumerate(np.sort(mesh.edges, axis=0).T)}
-    edge_node = basis.edge_dofs[0]
     faces = {}
     for name, facets in groups.items():
-        c = mesh.facets[:, np.asarray(facets)].T.astype(np.int64)  # (n, 3) corners
-        mids = [edge_node[[edge_of[tuple(sorted((int(u), int(v))))] for u, v in zip(c[:, a], c[:, b])]]
-                for a, b in ((0, 1), (1, 2), (2, 0))]  # meshio's triangle6: corners, then (0, 1), (1, 2), (2, 0)
-        faces[name] = ("triangle6", np.column_stack([c] + mids), None)
+        c = mesh.facets[:, np.asarray(facets)].astype(np.int64)  # (3, n) corners
+        # meshio's triangle6: corners, then the sides (0, 1), (1, 2), (2, 0)
+        faces[name] = ("triangle6", np.column_stack([c.T, side_nodes(mesh, basis, c, ((0, 1), (1, 2), (2, 0)))]), None)
     _own_edge_nodes(faces, mesh.p.shape[1])
     return points, [meshio.CellBlock("tetra10", tetra10)], faces
 

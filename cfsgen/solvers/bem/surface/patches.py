@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cfsgen.solvers.bem.surface.geometry import NODES_1D, evaluate
-from cfsgen.solvers.core.fem import is_tetrahedral
+from cfsgen.solvers.core.fem import is_tetrahedral, side_nodes
 from cfsgen.solvers.bem.surface.triangles import TRIANGLE_CORNERS, TRIANGLE_FLIP, TRIANGLE_WEIGHTS, collapse
 
 __all__ = ["Patches", "mechanics_patches", "body_patches", "electrode_width", "box_patches", "sphere_patches", "disc_patches",
@@ -356,15 +356,12 @@ def body_patches(mechanics, eps_r: float) -> Patches:
     X = np.asarray(mechanics.field.X)
     bf = mesh.boundary_facets()
     corners = mesh.facets[:, bf]  # (4, nf): a cycle round each face
-    edge_of = {(int(a), int(b)): k for k, (a, b) in enumerate(np.sort(mesh.edges, axis=0).T)}
-    nodal, edge, facet, interior = (basis.nodal_dofs[0], basis.edge_dofs[0], basis.facet_dofs[0], basis.interior_dofs[0])
+    nodal, facet, interior = basis.nodal_dofs[0], basis.facet_dofs[0], basis.interior_dofs[0]
     index = np.empty((bf.size, 9), dtype=np.int64)
     # patch node a = 3 j + i at (s_i, t_j): corners at (0,0) (1,0) (1,1) (0,1) <- the cycle c0 c1 c2 c3
     for a, k in zip((0, 2, 8, 6), range(4)):
         index[:, a] = nodal[corners[k]]
-    for a, (k0, k1) in zip((1, 5, 7, 3), ((0, 1), (1, 2), (2, 3), (3, 0))):
-        lo, hi = np.minimum(corners[k0], corners[k1]), np.maximum(corners[k0], corners[k1])
-        index[:, a] = edge[[edge_of[(int(u), int(v))] for u, v in zip(lo, hi)]]
+    index[:, [1, 5, 7, 3]] = side_nodes(mesh, basis, corners, ((0, 1), (1, 2), (2, 3), (3, 0)))
     index[:, 4] = facet[bf]
     nodes = X[index]
     # outward: the normal at the patch's centre against the direction from the cell's centre node
@@ -404,13 +401,10 @@ def _tet_patches(mechanics, eps_r: float) -> Patches:
     X = np.asarray(mechanics.field.X)
     bf = mesh.boundary_facets()
     tri = mesh.facets[:, bf]  # (3, nf) vertex numbers
-    edge_of = {(int(a), int(b)): k for k, (a, b) in enumerate(np.sort(mesh.edges, axis=0).T)}
-    nodal, edge = basis.nodal_dofs[0], basis.edge_dofs[0]
+    nodal = basis.nodal_dofs[0]
     index = np.empty((bf.size, 6), dtype=np.int64)
     index[:, :3] = nodal[tri].T
-    for a, (k0, k1) in zip((3, 4, 5), ((0, 1), (1, 2), (2, 0))):
-        lo, hi = np.minimum(tri[k0], tri[k1]), np.maximum(tri[k0], tri[k1])
-        index[:, a] = edge[[edge_of[(int(u), int(v))] for u, v in zip(lo, hi)]]
+    index[:, 3:] = side_nodes(mesh, basis, tri, ((0, 1), (1, 2), (2, 0)))
     # the tetrahedron's vertex off the face: its 4 vertices' sum less the face's 3
     opposite = mesh.t[:, mesh.f2t[0, bf]].sum(axis=0) - tri.sum(axis=0)
     # outward: the normal at the centroid (xi = eta = 1/3: s = 1/2, t = 1/3) against the direction from that vertex
