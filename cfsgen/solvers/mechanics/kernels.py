@@ -88,7 +88,7 @@ def element_forces_cells(u, conn, dNdX, w, law, params, want_tangent, first, sto
             F = _deformation_gradient(ue, dN)
             J = det(F)
             jmin = min(jmin, J)
-            W = law(F, params, S, D)
+            W = law(F, params, S, D, want_tangent)
             wq = w[e, q]
             energy[e] += W * wq
             for i in range(3):  # P = F S, written out: numba's @ is a BLAS call per point

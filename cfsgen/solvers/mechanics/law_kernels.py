@@ -12,7 +12,8 @@ compiled code instead of compiling it again (seconds per law).  numba's
 cache is keyed by this file, not by ``kernels.py`` whose code these
 specialisations inline: a change to the cell kernel there must come with a
 change here (this sentence came with the blocked tangent of issue 29, and again with the tetrahedra's node count of issue 30), or a
-process would load the old compiled code.
+process would load the old compiled code.  The same holds for the point laws they inline (the Ogden law's own
+3 x 3 eigensolver came with this sentence).
 
 The four wrappers are written out on purpose: functions made by a factory
 would share one source location and qualified name, which is what numba's

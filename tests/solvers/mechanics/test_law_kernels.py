@@ -47,8 +47,32 @@ def test_specialised_kernel_equals_generic(name, law):
         np.testing.assert_allclose(x, y, rtol=0.0, atol=8 * np.finfo(float).eps * scale)
 
 
+@pytest.mark.parametrize("name,law", _laws(), ids=[n for n, _ in _laws()])
+def test_residual_alone_skips_only_the_tangent(name, law):
+    """A point law asked for no tangent returns the same energy and stress as one asked
+    for it (the same arithmetic, in the same order) and leaves D as it found it; the cell
+    kernel then gives the same forces and energies with and without the tangent."""
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        F = np.eye(3) + 0.2 * rng.standard_normal((3, 3))
+        if np.linalg.det(F) <= 0.1:
+            continue
+        S1, D1 = np.empty((3, 3)), np.empty((3, 3, 3, 3))
+        S0, D0 = np.empty((3, 3)), np.full((3, 3, 3, 3), 7.0)
+        W1 = law.kernel(F, law.params, S1, D1, True)
+        W0 = law.kernel(F, law.params, S0, D0, False)
+        assert W0 == W1 and np.array_equal(S0, S1) and np.all(D0 == 7.0)
+    fld = reference_field(_distorted_mesh())
+    u = _random_u(fld, np.random.default_rng(3))
+    kern = element_forces_for(law.kernel)
+    with_tangent = kern(u, fld.conn, fld.dNdX, fld.w, law.params, True)
+    alone = kern(u, fld.conn, fld.dNdX, fld.w, law.params, False)
+    for i in (0, 2, 3):  # forces, energies, min det F
+        assert np.array_equal(with_tangent[i], alone[i])
+
+
 def test_unknown_law_has_no_specialisation():
-    assert element_forces_for(lambda F, params, S, D: 0.0) is None
+    assert element_forces_for(lambda F, params, S, D, tangent: 0.0) is None
 
 
 def test_tangent_cells_run_with_single_threaded_blas(monkeypatch):

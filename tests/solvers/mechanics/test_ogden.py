@@ -29,7 +29,7 @@ def _scales(params):
 def kernel(F, params):
     S = np.empty((3, 3))
     D = np.empty((3, 3, 3, 3))
-    W = ogden(np.ascontiguousarray(F, dtype=float), params, S, D)
+    W = ogden(np.ascontiguousarray(F, dtype=float), params, S, D, True)
     return W, S, D
 
 

@@ -32,7 +32,7 @@ VOL_PARAMS = np.array([BULK])
 def _point(law, F, params):
     S = np.empty((3, 3))
     D = np.empty((3, 3, 3, 3))
-    W = law(np.ascontiguousarray(F, dtype=float), params, S, D)
+    W = law(np.ascontiguousarray(F, dtype=float), params, S, D, True)
     return W, S, D
 
 

@@ -2,11 +2,13 @@
 
 Convention (shared by every law):
 
-* numba point kernel ``law(F, params, S, D) -> W``: ``F`` is the deformation
-  gradient (3, 3); the kernel writes the second Piola-Kirchhoff stress ``S``
-  (3, 3), Pa, and the material tangent ``D = dS/dE`` (3, 3, 3, 3), Pa, in place
-  and returns the strain energy density ``W``, J/m^3.  ``params`` is a float64
-  vector whose layout each law documents.
+* numba point kernel ``law(F, params, S, D, tangent) -> W``: ``F`` is the
+  deformation gradient (3, 3); the kernel writes the second Piola-Kirchhoff
+  stress ``S`` (3, 3), Pa, and, if ``tangent``, the material tangent
+  ``D = dS/dE`` (3, 3, 3, 3), Pa, in place (else ``D`` is left as it was: a
+  residual alone does not pay for the tangent, most of a point's work in the
+  Ogden law) and returns the strain energy density ``W``, J/m^3.  ``params``
+  is a float64 vector whose layout each law documents.
 * numpy twin ``law_numpy(F, params) -> (W, S, D)`` with ``F`` of shape
   (..., 3, 3), returning arrays with the same leading axes; used by tests to
   check the numba kernel, never in hot loops.

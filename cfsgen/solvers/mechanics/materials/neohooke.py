@@ -13,7 +13,7 @@ from numba import njit
 
 
 @njit(cache=True)
-def neohooke(F, params, S, D):
+def neohooke(F, params, S, D, tangent):
     lam = params[0]
     mu = params[1]
     C = F.T @ F
@@ -27,6 +27,8 @@ def neohooke(F, params, S, D):
     for i in range(3):
         for j in range(3):
             S[i, j] = mu * ((1.0 if i == j else 0.0) - Ci[i, j]) + lam * lnJ * Ci[i, j]
+            if not tangent:
+                continue
             for k in range(3):
                 for l in range(3):
                     D[i, j, k, l] = lam * Ci[i, j] * Ci[k, l] + m2 * (Ci[i, k] * Ci[j, l] + Ci[i, l] * Ci[j, k])

@@ -31,12 +31,16 @@ energy S_a is a combination of c_a^m and 1/c_a, and
 the latter with its exact limit m c_b^(m-1) at t = 0.  Both are smooth in
 (c_a, c_b), so D is exact to rounding for distinct, nearly coincident and
 exactly coincident stretches alike (F = I, uniaxial states), and it does not
-depend on which eigenvectors eigh returns inside a repeated eigenspace.
+depend on which eigenvectors the eigensolver returns inside a repeated eigenspace.
 
-The numba kernel differentiates W in the c_a directly; the numpy twin goes
-through the principal Kirchhoff stresses tau_a = dW/d(ln lambda_a) of the
-isochoric stretches (Simo-Taylor style) and a sinh form of the power divided
-difference, so the two share no formula beyond the eigen-decomposition.
+The numba kernel differentiates W in the c_a directly, with C's eigenpairs
+from Jacobi rotations (:func:`cfsgen.solvers.core.tensor3.eigh_sym3`); the
+numpy twin goes through the principal Kirchhoff stresses tau_a =
+dW/d(ln lambda_a) of the isochoric stretches (Simo-Taylor style), a sinh
+form of the power divided difference and LAPACK's eigensolver, so the two
+share no formula and no eigensolver.  The kernel computes the tangent D
+only when asked: a residual needs the eigenpairs and S alone, a quarter of
+a point's work with D.
 
 Material constants
 ------------------
@@ -55,6 +59,7 @@ import numpy as np
 from numba import njit
 
 from cfsgen.config import Ogden
+from cfsgen.solvers.core.tensor3 import eigh_sym3
 
 __all__ = ["pack_params", "ogden", "ogden_numpy"]
 
@@ -74,7 +79,7 @@ def _pow_divdiff(x, y, m):
 
 
 @njit(cache=True)
-def ogden(F, params, S, D):
+def ogden(F, params, S, D, tangent):
     bulk = params[0]
     n = int(params[1])
     J = (
@@ -91,28 +96,42 @@ def ogden(F, params, S, D):
             for k in range(3):
                 s += F[k, i] * F[k, j]
             C[i, j] = s
-    c, N = np.linalg.eigh(C)
+    c, N = eigh_sym3(C)
     if not (c[0] > 0.0):
         return np.inf
 
-    # principal S_a, dS_a/dc_b (stored as 2 dS_a/dc_b) and spin coefficients G_ab
+    # principal S_a (the residual needs no more) ...
     Sp = np.zeros(3)
-    H = np.zeros((3, 3))
-    G = np.zeros((3, 3))
     W = 0.5 * bulk * (J - 1.0) * (J - 1.0)
-
-    # volumetric part: S_a = bulk (J^2 - J) / c_a
-    pv = bulk * (J * J - J)
-    dpv = bulk * (2.0 * J - 1.0) * J  # J d(pv)/dJ
+    pv = bulk * (J * J - J)  # volumetric part: S_a = bulk (J^2 - J) / c_a
     for a in range(3):
         Sp[a] += pv / c[a]
+    for p in range(n):
+        mu = params[2 + p]
+        al = params[2 + n + p]
+        h = 0.5 * al
+        Jm = J ** (-al / 3.0)
+        s = c[0] ** h + c[1] ** h + c[2] ** h
+        W += mu / al * (Jm * s - 3.0)
+        for a in range(3):  # S_a = mu Jm (c_a^(h-1) - s / (3 c_a))
+            Sp[a] += mu * Jm * (c[a] ** h / c[a] - s / (3.0 * c[a]))
+    for i in range(3):
+        for j in range(3):
+            S[i, j] = Sp[0] * N[i, 0] * N[j, 0] + Sp[1] * N[i, 1] * N[j, 1] + Sp[2] * N[i, 2] * N[j, 2]
+    if not tangent:
+        return W
+
+    # ... and for the tangent dS_a/dc_b (stored as 2 dS_a/dc_b) and the spin coefficients G_ab
+    H = np.zeros((3, 3))
+    G = np.zeros((3, 3))
+    dpv = bulk * (2.0 * J - 1.0) * J  # J d(pv)/dJ
+    for a in range(3):
         for b in range(3):
             H[a, b] += dpv / (c[a] * c[b])  # 2 * (dpv/dJ * J/(2 c_b)) / c_a
         H[a, a] -= 2.0 * pv / (c[a] * c[a])
         for b in range(3):
             if b != a:
                 G[a, b] -= pv / (c[a] * c[b])
-
     for p in range(n):
         mu = params[2 + p]
         al = params[2 + n + p]
@@ -122,11 +141,8 @@ def ogden(F, params, S, D):
         for a in range(3):
             ch[a] = c[a] ** h
         s = ch[0] + ch[1] + ch[2]
-        W += mu / al * (Jm * s - 3.0)
-        # S_a = mu Jm (c_a^(h-1) - s / (3 c_a))
         for a in range(3):
             q = ch[a] / c[a] - s / (3.0 * c[a])
-            Sp[a] += mu * Jm * q
             for b in range(3):
                 # 2 dS_a/dc_b, with dJm/dc_b = -(al/6) Jm / c_b, ds/dc_b = h c_b^(h-1)
                 v = -(al / 6.0) * q / c[b] - (h / 3.0) * ch[b] / (c[b] * c[a])
@@ -137,22 +153,32 @@ def ogden(F, params, S, D):
                 if b != a:
                     G[a, b] += mu * Jm * (_pow_divdiff(c[a], c[b], h - 1.0) + s / (3.0 * c[a] * c[b]))
 
-    for i in range(3):
-        for j in range(3):
-            S[i, j] = Sp[0] * N[i, 0] * N[j, 0] + Sp[1] * N[i, 1] * N[j, 1] + Sp[2] * N[i, 2] * N[j, 2]
-    for i in range(3):
-        for j in range(3):
-            for k in range(3):
-                for l in range(3):
-                    v = 0.0
-                    for a in range(3):
-                        na = N[i, a] * N[j, a]
-                        for b in range(3):
-                            v += H[a, b] * na * N[k, b] * N[l, b]
-                            if b != a:
-                                v += G[a, b] * N[i, a] * N[j, b] * (N[k, a] * N[l, b] + N[k, b] * N[l, a])
-                    D[i, j, k, l] = v
+    # D has the minor and major symmetries (H and G are symmetric in a, b): its 21
+    # independent entries are computed, for i <= j, k <= l and (i, j) <= (k, l), and copied
+    for ij in range(6):
+        i, j = _VOIGT[ij]
+        for kl in range(ij, 6):
+            k, l = _VOIGT[kl]
+            v = 0.0
+            for a in range(3):
+                na = N[i, a] * N[j, a]
+                for b in range(3):
+                    v += H[a, b] * na * N[k, b] * N[l, b]
+                    if b != a:
+                        v += G[a, b] * N[i, a] * N[j, b] * (N[k, a] * N[l, b] + N[k, b] * N[l, a])
+            D[i, j, k, l] = v
+            D[j, i, k, l] = v
+            D[i, j, l, k] = v
+            D[j, i, l, k] = v
+            D[k, l, i, j] = v
+            D[l, k, i, j] = v
+            D[k, l, j, i] = v
+            D[l, k, j, i] = v
     return W
+
+
+#: Index pairs (i, j), i <= j, of a symmetric 3 x 3 tensor, in Voigt order.
+_VOIGT = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
 
 
 def _sinh_divdiff(x, y, m):

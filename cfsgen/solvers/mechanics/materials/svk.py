@@ -12,7 +12,7 @@ from numba import njit
 
 
 @njit(cache=True, fastmath=False)
-def svk(F, params, S, D):
+def svk(F, params, S, D, tangent):
     lam = params[0]
     mu = params[1]
     E = np.empty((3, 3))
@@ -28,6 +28,8 @@ def svk(F, params, S, D):
         for j in range(3):
             W += mu * E[i, j] * E[i, j]
             S[i, j] = 2.0 * mu * E[i, j] + (lam * tr if i == j else 0.0)
+            if not tangent:
+                continue
             for k in range(3):
                 for l in range(3):
                     D[i, j, k, l] = (lam if (i == j and k == l) else 0.0) + mu * (

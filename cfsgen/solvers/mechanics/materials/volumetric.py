@@ -33,7 +33,7 @@ __all__ = ["volumetric", "volumetric_numpy"]
 
 
 @njit(cache=True)
-def volumetric(F, params, S, D):
+def volumetric(F, params, S, D, tangent):
     bulk = params[0]
     cof = cofactor(F)  # cof F = J F^-T
     J = F[0, 0] * cof[0, 0] + F[0, 1] * cof[0, 1] + F[0, 2] * cof[0, 2]
@@ -48,6 +48,8 @@ def volumetric(F, params, S, D):
     for i in range(3):
         for j in range(3):
             S[i, j] = b * Ci[i, j]
+            if not tangent:
+                continue
             for k in range(3):
                 for l in range(3):
                     D[i, j, k, l] = a * Ci[i, j] * Ci[k, l] - b * (Ci[i, k] * Ci[j, l] + Ci[i, l] * Ci[j, k])
