@@ -409,7 +409,11 @@ class Scene(Frozen):
         if "inflation" in self.families and self.geometry.chamber is None and self.geometry.mesh is None:
             raise ValueError("families: 'inflation' needs geometry.chamber (a closed chamber to pressurise), or a "
                              "geometry.mesh file with a 'chamber' group")
-        if self.discretisation.corner_grading and self.geometry.chamber is None and self.geometry.mesh is None:
+        if self.discretisation.corner_grading and self.geometry.mesh is not None:
+            raise ValueError("discretisation.corner_grading: grades the built-in box mesh towards its chamber's edges; "
+                             "a body from geometry.mesh is meshed as its file says (grade the file's mesh instead, "
+                             "and set corner_grading = 0)")
+        if self.discretisation.corner_grading and self.geometry.chamber is None:
             raise ValueError("discretisation.corner_grading: grades towards a chamber's edges, and geometry.chamber is not set")
         if self.electrodes and not self.layers:
             raise ValueError("layers: the scene has electrodes but no layer, so no readouts")

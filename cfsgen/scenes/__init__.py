@@ -203,7 +203,8 @@ def load_scene(path: str | Path) -> Scene:
     A relative ``geometry.mesh.path`` is relative to the TOML file's folder (made absolute here,
     so that a worker process in another folder reads the same file).  A file that sets
     ``geometry.mesh`` over a base drops the base's ``geometry.chamber`` (the file's 'chamber'
-    group is the chamber).
+    group is the chamber) and the base's ``discretisation.corner_grading`` (which grades the
+    built-in box mesh only; a file that sets it itself is refused by the scene's validation).
     """
     path = Path(path)
     data = read_toml(path, "config file")
@@ -217,6 +218,7 @@ def load_scene(path: str | Path) -> Scene:
             # a body from a file takes its chamber from the file's 'chamber' group, and TOML cannot
             # unset the base's box chamber (it has no null)
             base_data["geometry"].pop("chamber", None)
+            base_data["discretisation"]["corner_grading"] = 0
         data = merge_tables(base_data, data)
     mesh = data.get("geometry", {}).get("mesh") if isinstance(data.get("geometry"), dict) else None
     if isinstance(mesh, dict) and isinstance(mesh.get("path"), str) and mesh["path"] and not Path(mesh["path"]).is_absolute():

@@ -480,6 +480,21 @@ def test_actuator_from_a_file_inflates_as_the_builtin_actuator(tmp_path):
             assert np.all((got[:, 0] > ref[:, 0]) & (got[:, 0] < 1.35 * ref[:, 0]))
 
 
+def test_corner_grading_is_for_the_builtin_mesh_only(tmp_path):
+    """A file body is meshed as its file says: a TOML over the actuator drops the base's grading
+    (as it drops the base's box chamber), and one that asks for grading on a file body is refused,
+    naming the field, instead of being ignored without a word."""
+    body = body_mesh(_actuator_file_scene(tmp_path / "unused.msh")[0])
+    write_mesh_file(body, tmp_path / "act.msh", "mm", groups={k: body.boundaries[k] for k in ("clamp", "tip", "chamber")})
+    cfg = tmp_path / "act.toml"
+    cfg.write_text('base = "actuator"\nelectrodes = []\nlayers = []\n[geometry.mesh]\npath = "act.msh"\nunit = "mm"\n')
+    sc = load_scene(cfg)
+    assert sc.discretisation.corner_grading == 0 and sc.geometry.chamber is None
+    cfg.write_text(cfg.read_text() + "[discretisation]\ncorner_grading = 2\n")
+    with pytest.raises(ConfigError, match="discretisation.corner_grading: grades the built-in box mesh"):
+        load_scene(cfg)
+
+
 def test_inflation_needs_a_chamber_group(tmp_path, small):
     path = tmp_path / "arm.msh"
     write_mesh_file(small, path)
