@@ -17,6 +17,7 @@ from typing import Callable, Iterator, NamedTuple
 
 import numpy as np
 
+from cfsgen.solvers.core.extrapolation import WEIGHTS, extrapolate
 from cfsgen.solvers.mechanics.loads import LoadState
 from cfsgen.solvers.mechanics.newton import NewtonResult
 
@@ -45,11 +46,6 @@ class Step(NamedTuple):
     time_s: float
 
 
-# Extrapolation weights of the next frame from the last 2, 3 or 4 (equal steps;
-# newest first): the secant, and the quadratic and cubic through those frames.
-_EXTRAPOLATION = {1: (2.0, -1.0), 2: (3.0, -3.0, 1.0), 3: (4.0, -6.0, 4.0, -1.0)}
-
-
 def frames(
     solve: Solve, program: Callable[[float], LoadState], n: int, q0: np.ndarray, max_depth: int = 7, predictor: bool = True,
     degree: int = 3,
@@ -66,16 +62,15 @@ def frames(
     first frame that fails after ``max_depth`` halvings is yielded with
     ``converged=False`` and the iteration stops.
     """
-    if degree not in _EXTRAPOLATION:
-        raise ValueError(f"extrapolation degree {degree}: expected one of {sorted(_EXTRAPOLATION)}")
+    if degree not in WEIGHTS:
+        raise ValueError(f"extrapolation degree {degree}: expected one of {sorted(WEIGHTS)}")
     q = q0
     history: list[np.ndarray] = [q0]  # the last frames' equilibria, newest first
     for t in range(1, n + 1):
         t0 = time.perf_counter()
         guess = q
         if predictor and len(history) > 1:
-            weights = _EXTRAPOLATION[min(degree, len(history) - 1)]
-            guess = sum(c * h for c, h in zip(weights, history))
+            guess = extrapolate(history, degree)
         stats = {"iterations": 0, "substeps": 0, "history": [], "reason": "", "tangents": 0, "residuals": 0}
         ok, q_new = advance(solve, program, q, guess, t - 1.0, float(t), 0, max_depth, stats)
         elapsed = time.perf_counter() - t0

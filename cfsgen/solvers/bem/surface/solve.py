@@ -31,6 +31,7 @@ import scipy.linalg as sla
 from scipy.spatial import cKDTree
 
 from cfsgen.solvers.core import cellwise
+from cfsgen.solvers.core.extrapolation import extrapolate
 from cfsgen.solvers.core.blas import single_threaded_blas
 from cfsgen.solvers.bem.surface.geometry import SurfaceGeometryError
 from cfsgen.solvers.bem.surface.kernels import assemble_rows, near_trees, panel_points_rows, tree_size
@@ -142,7 +143,7 @@ class KeptFactor:
 
     A frame's system differs from a recent one's by the deformation between them, so the
     kept factorisation of the recent one inverts it approximately: the corrections
-    ``x += LU^-1 (b - A x)``, started from the previous frame's charges, contract the
+    ``x += LU^-1 (b - A x)``, started from the last frames' charges extrapolated, contract the
     residual by about 10x a step even 40 frames from the factorised one (BENCHMARKS.md,
     "Surface boundary elements"), each step two BLAS-3 products instead of a factorisation.
     One per episode (:class:`SurfaceSolver`), so that its frames' numbers depend on that
@@ -150,16 +151,18 @@ class KeptFactor:
     """
 
     lu: tuple | None = None
-    x: np.ndarray | None = None
-    x_before: np.ndarray | None = None
+    history: list = field(default_factory=list)  # the last frames' charges, newest first (at most 4)
     factorisations: int = 0
 
     def start(self) -> np.ndarray:
-        """The first guess: the last two frames' charges extrapolated linearly (frames are even load steps)."""
-        return self.x.copy() if self.x_before is None else 2.0 * self.x - self.x_before
+        """The first guess: the cubic through the last four frames' charges (frames are even load
+        steps; :mod:`cfsgen.solvers.core.extrapolation`).  Measured on the arm's paper examples:
+        2.49 and 2.95 corrections per frame (bending, twist_bend) against 3.49 and 3.00 from the
+        secant (BENCHMARKS.md, "Surface boundary elements")."""
+        return extrapolate(self.history, 3)
 
     def keep(self, x: np.ndarray) -> None:
-        self.x_before, self.x = self.x, x
+        self.history = [x, *self.history[:3]]
 
 
 def _corrected(A: np.ndarray, rhs: np.ndarray, kept: KeptFactor, rtol: float, max_steps: int):
