@@ -44,8 +44,8 @@ _JACOBI_SWEEPS = 32
 def eigh_sym3(A):
     """Eigenvalues (ascending) and eigenvectors (columns) of a symmetric 3 x 3 matrix: ``(c, N)``.
 
-    Cyclic Jacobi rotations (Golub and Van Loan, Matrix Computations, 4th
-    ed., sec. 8.5.2; the rotation of Rutishauser's update), for the point
+    Cyclic-by-row Jacobi rotations (Golub and Van Loan, Matrix Computations,
+    4th ed., sec. 8.5; the entries updated as in Rutishauser's form), for the point
     kernels instead of ``np.linalg.eigh``, which numba runs as a LAPACK
     call per quadrature point: a copy to Fortran order, a workspace and the
     call cost more than the Ogden law around it (BENCHMARKS.md, "Mechanics
