@@ -33,6 +33,7 @@ def write_vtk_series(scene: Scene, fields: list[tuple[int, np.ndarray]], folder:
 
     from cfsgen.io import atomic_path
     from cfsgen.plots.figures import electrode_outlines
+    from cfsgen.solvers.core.fem import is_tetrahedral
     from cfsgen.solvers.mechanics import Mechanics
 
     folder = Path(folder)
@@ -41,8 +42,6 @@ def write_vtk_series(scene: Scene, fields: list[tuple[int, np.ndarray]], folder:
     mesh = mech.body.mesh
     nv = mesh.nvertices
     outlines = electrode_outlines(scene)
-    from cfsgen.solvers.core.fem import is_tetrahedral
-
     # the cells by their corners: VTK's linear tetrahedron takes skfem's corner order as it is
     cells = ("tetra", mesh.t.T) if is_tetrahedral(mesh) else ("hexahedron", mesh.t.T[:, vtk_hex_order(mesh)])
     written = []

@@ -39,6 +39,7 @@ from skfem.refdom import RefTet
 from cfsgen.solvers.core.fem import is_curved, is_tetrahedral, side_nodes
 
 from cfsgen.config import ConfigError, Scene
+from cfsgen.io import atomic_path
 from cfsgen.solvers.mechanics.mesh import BodyMesh
 
 __all__ = ["MeshFileError", "UNIT_SCALE", "GROUPS", "read_mesh_file", "scene_body_mesh", "write_mesh_file"]
@@ -279,8 +280,6 @@ def write_mesh_file(body: BodyMesh, path: str | Path, unit: str = "m", groups: d
                          "such files are not written")
     out = meshio.Mesh(points, cells, point_data={"gmsh:dim_tags": dim_tags},
                       cell_data={"gmsh:physical": physical, "gmsh:geometrical": entity}, field_data=field_data)
-    from cfsgen.io import atomic_path
-
     with atomic_path(Path(path), suffix=".msh") as tmp:  # never a half-written mesh where a finished one is expected
         meshio.write(str(tmp), out, file_format="gmsh", binary=False)
 

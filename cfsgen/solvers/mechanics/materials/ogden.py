@@ -106,15 +106,21 @@ def ogden(F, params, S, D, tangent):
     pv = bulk * (J * J - J)  # volumetric part: S_a = bulk (J^2 - J) / c_a
     for a in range(3):
         Sp[a] += pv / c[a]
+    Jms = np.empty(n)  # per term: J^(-alpha/3), the c_a^(alpha/2) and their sum, kept for the tangent
+    chs = np.empty((n, 3))
+    ss = np.empty(n)
     for p in range(n):
         mu = params[2 + p]
         al = params[2 + n + p]
         h = 0.5 * al
         Jm = J ** (-al / 3.0)
-        s = c[0] ** h + c[1] ** h + c[2] ** h
+        for a in range(3):
+            chs[p, a] = c[a] ** h
+        s = chs[p, 0] + chs[p, 1] + chs[p, 2]
+        Jms[p], ss[p] = Jm, s
         W += mu / al * (Jm * s - 3.0)
         for a in range(3):  # S_a = mu Jm (c_a^(h-1) - s / (3 c_a))
-            Sp[a] += mu * Jm * (c[a] ** h / c[a] - s / (3.0 * c[a]))
+            Sp[a] += mu * Jm * (chs[p, a] / c[a] - s / (3.0 * c[a]))
     for i in range(3):
         for j in range(3):
             S[i, j] = Sp[0] * N[i, 0] * N[j, 0] + Sp[1] * N[i, 1] * N[j, 1] + Sp[2] * N[i, 2] * N[j, 2]
@@ -136,11 +142,7 @@ def ogden(F, params, S, D, tangent):
         mu = params[2 + p]
         al = params[2 + n + p]
         h = 0.5 * al
-        Jm = J ** (-al / 3.0)
-        ch = np.empty(3)
-        for a in range(3):
-            ch[a] = c[a] ** h
-        s = ch[0] + ch[1] + ch[2]
+        Jm, ch, s = Jms[p], chs[p], ss[p]
         for a in range(3):
             q = ch[a] / c[a] - s / (3.0 * c[a])
             for b in range(3):
