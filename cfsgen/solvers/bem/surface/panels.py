@@ -9,7 +9,8 @@ never along a line through the whole surface:
    of the surface: the body's edges) than ``max(h_feature, growth * d)``
    (``d`` its distance from the line) is halved across that line only, so
    panels are thin across an edge and long along it;
-3. no panel is longer than ``h_max`` on either side.
+3. no panel is longer than ``h_max`` on either side (a bound per patch: the
+   solver's ``h_sheet`` lowers it where another sheet of the surface is near).
 
 Sizes are measured in the reference configuration (m), from the patch's
 lengths.  Electrode panels whose side lies on their electrode's edge carry
@@ -171,24 +172,25 @@ def _split(box, L, feats, h_max, h_edge, h_body, growth, out):
             stack += [(s0, s1, t0, c), (s0, s1, c, t1)]
 
 
-def build_panels(p: Patches, h_max: float, h_edge: float, h_body: float, growth: float = 1.0,
+def build_panels(p: Patches, h_max, h_edge: float, h_body: float, growth: float = 1.0,
                  edge_weights: bool = True) -> Panels:
     """Panels of the patches ``p``.
 
     Parameters
     ----------
-    h_max : largest panel side, m.
+    h_max : largest panel side, m: one for every patch, or (n,) one per patch.
     h_edge : panel width across an electrode edge next to it, m.
     h_body : panel width across a fold (body edge) next to it, m.
     growth : a panel at distance d from a feature may be ``growth * d`` wide across it.
     edge_weights : put the r^-1/2 weight on electrode panels along their edges.
     """
     L_all = p.lengths()
+    h_patch = np.broadcast_to(np.asarray(h_max, dtype=float), (len(p),))
     patch, boxes, kinds, elec = [], [], [], []
     for k in range(len(p)):
         feats = features(p, k)
         leaves: list = []
-        _split((0.0, 1.0, 0.0, 1.0), L_all[k], feats, h_max, h_edge, h_body, growth, leaves)
+        _split((0.0, 1.0, 0.0, 1.0), L_all[k], feats, float(h_patch[k]), h_edge, h_body, growth, leaves)
         for s0, s1, t0, t1 in leaves:
             sc, tc = 0.5 * (s0 + s1), 0.5 * (t0 + t1)
             e = -1

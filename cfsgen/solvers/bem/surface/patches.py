@@ -27,8 +27,8 @@ from cfsgen.solvers.bem.surface.geometry import NODES_1D, evaluate
 from cfsgen.solvers.core.fem import is_tetrahedral, side_nodes
 from cfsgen.solvers.bem.surface.triangles import TRIANGLE_CORNERS, TRIANGLE_FLIP, TRIANGLE_WEIGHTS, collapse
 
-__all__ = ["Patches", "mechanics_patches", "body_patches", "electrode_width", "box_patches", "sphere_patches", "disc_patches",
-           "plate_patches", "triangle_patches"]
+__all__ = ["Patches", "mechanics_patches", "body_patches", "electrode_width", "sheet_gap", "box_patches", "sphere_patches",
+           "disc_patches", "plate_patches", "triangle_patches"]
 
 # the four edges of a patch: (which parameter is constant, its value, the node at the edge's middle)
 EDGES = ((1, 0.0, 1), (0, 1.0, 5), (1, 1.0, 7), (0, 0.0, 3))
@@ -116,6 +116,59 @@ class Patches:
     @property
     def n_electrodes(self) -> int:
         return 1 + max((r[0] for rs in self.electrodes for r in rs), default=-1)
+
+
+# Across: another sheet of the surface faces a patch where the line to it runs within 60 deg of the
+# patch's normal and the two normals are within 60 deg of (anti)parallel; our choice, so that a wall's
+# other face or a gap's far side counts, and a face across a fold (normals 90 deg apart) does not.
+_ACROSS_COS, _PARALLEL_COS = np.cos(np.radians(60.0)), 0.5
+_SAMPLES = 5  # points per patch side where the other sheets are looked for (nodes and between)
+
+
+def sheet_gap(p: Patches, reach: float) -> np.ndarray:
+    """(n,) gap from each patch's centre to the nearest other sheet of the surface within ``reach``, m.
+
+    The other sheet: points of a patch that touches this one nowhere, lies across it (the line
+    to them within 60 deg of the normal) and is nearly parallel to it (normals within 60 deg of
+    parallel or antiparallel): a wall's other face (through the silicone) or the far side of a
+    gap (through air, e.g. across a chamber).  The gap is measured along the normal (to parallel
+    sheets: their distance, wherever their nodes lie), from 5 x 5 points of each patch.  Both
+    faces of a 3 mm wall carry charges 3 mm apart, which panels wider than that do not resolve
+    (BENCHMARKS.md, "Surface boundary elements", the actuator); :class:`SurfaceSettings`
+    ``h_sheet`` bounds the panels by it.  ``inf`` where no other sheet is within ``reach``
+    (reference nodes, so the panels are the same in every frame).
+    """
+    from scipy.spatial import cKDTree
+
+    n = len(p)
+    X = p.nodes
+    centre = X[:, 4]
+    _, xs, xt = evaluate(X, np.full((n, 1), 0.5), np.full((n, 1), 0.5))
+    normal = np.cross(xs[:, 0], xt[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    g = np.linspace(0.0, 1.0, _SAMPLES)
+    S, T = np.meshgrid(g, g, indexing="ij")
+    pts, _, _ = evaluate(X, np.broadcast_to(S.ravel(), (n, S.size)), np.broadcast_to(T.ravel(), (n, T.size)))
+    owner = np.repeat(np.arange(n), S.size)
+    pts = pts.reshape(-1, 3)
+    tree = cKDTree(pts)
+    nodes_tree = cKDTree(X.reshape(-1, 3))
+    scale = np.ptp(X.reshape(-1, 3), axis=0).max()
+    out = np.full(n, np.inf)
+    for k, near in enumerate(tree.query_ball_point(centre, reach)):
+        if not near:
+            continue
+        near = np.asarray(near)
+        # patches that share a point with k (an edge or a corner) are the same sheet's neighbours
+        touch = {i // 9 for t in nodes_tree.query_ball_point(X[k], 1e-9 * scale) for i in t}
+        q = owner[near]
+        keep = ~np.isin(q, np.fromiter(touch, dtype=np.int64)) & (np.abs(normal[q] @ normal[k]) >= _PARALLEL_COS)
+        d = pts[near[keep]] - centre[k]
+        along = np.abs(d @ normal[k])
+        across = along >= _ACROSS_COS * np.linalg.norm(d, axis=1)
+        if across.any():
+            out[k] = float(along[across].min())
+    return out
 
 
 def _collapsed(nodes: np.ndarray) -> np.ndarray:

@@ -36,7 +36,7 @@ from cfsgen.solvers.core.blas import single_threaded_blas
 from cfsgen.solvers.bem.surface.geometry import SurfaceGeometryError
 from cfsgen.solvers.bem.surface.kernels import assemble_rows, near_trees, panel_points_rows, tree_size
 from cfsgen.solvers.bem.surface.panels import Panels, build_panels
-from cfsgen.solvers.bem.surface.patches import EDGES, Patches, electrode_width, mechanics_patches
+from cfsgen.solvers.bem.surface.patches import EDGES, Patches, electrode_width, mechanics_patches, sheet_gap
 from cfsgen.solvers.bem.surface.quadrature import duffy_rule, gauss_square, weight_at, param_map
 from cfsgen.solvers.bem.surface.triangles import collapsed_area_element
 
@@ -57,6 +57,8 @@ class SurfaceSettings:
     h_max : largest panel side / length.
     h_edge : panel width across an electrode edge next to it / length.
     h_body : panel width across a body edge (fold) next to it / length.
+    h_sheet : largest panel side / the distance to the nearest other sheet of the surface (a wall's
+        other face, a gap's far side: :func:`.patches.sheet_gap`), or None: no such bound.
     growth : panel width across a feature at most ``growth`` times its distance from it.
     edge_weights : r^-1/2 weighted basis on electrode panels along their edges.
     q_far, far_ratio : far rule q x q Gauss where distance > far_ratio * panel diameter.
@@ -74,6 +76,7 @@ class SurfaceSettings:
     h_max: float = 1.5  # measured on the arm at rest (BENCHMARKS.md, "Surface boundary elements"): 3.0
     h_edge: float = 0.25  # read layer 2 1.2 % low against the finest level, 1.5 0.8 % for 15 % more panels
     h_body: float = 1.0
+    h_sheet: float | None = None
     growth: float = 1.0
     edge_weights: bool = True
     # The rules below are set by their error against a much finer set (5 x 5 far Gauss beyond 4
@@ -98,11 +101,15 @@ class SurfaceSettings:
         """These settings with every panel size halved ``k`` times (a refinement sequence; k = -0.5:
         every size times sqrt(2))."""
         f = 0.5**k
-        return replace(self, h_max=self.h_max * f, h_edge=self.h_edge * f, h_body=self.h_body * f)
+        return replace(self, h_max=self.h_max * f, h_edge=self.h_edge * f, h_body=self.h_body * f,
+                       h_sheet=None if self.h_sheet is None else self.h_sheet * f)
 
     def key(self) -> str:
-        """A short stable string naming these settings (caches, datasets)."""
-        blob = ",".join(f"{k}={v}" for k, v in sorted(asdict(self).items()))
+        """A short stable string naming these settings (caches, datasets).
+
+        A setting that is None (off) is left out, so that adding an optional one keeps the keys of
+        every earlier setting (and the caches and datasets that carry them)."""
+        blob = ",".join(f"{k}={v}" for k, v in sorted(asdict(self).items()) if v is not None)
         return "surface-" + hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
@@ -189,7 +196,10 @@ class SurfaceSystem:
         self.patches = patches
         self.settings = st = settings
         self.length = float(length)
-        self.panels: Panels = build_panels(patches, st.h_max * length, st.h_edge * length, st.h_body * length,
+        h_max = st.h_max * length
+        if st.h_sheet is not None:  # panels no wider than h_sheet times the gap to the nearest other sheet
+            h_max = np.minimum(h_max, st.h_sheet * sheet_gap(patches, h_max / st.h_sheet))
+        self.panels: Panels = build_panels(patches, h_max, st.h_edge * length, st.h_body * length,
                                            st.growth, st.edge_weights)
         p = self.panels
         self.n_electrodes = patches.n_electrodes if n_electrodes is None else n_electrodes
