@@ -319,6 +319,7 @@ def bench_surface(
     frames: Optional[str] = typer.Option(None, "--frames", help="Frames, comma-separated (default: the paper's examples: 10,20,40; twist_bend 13,26,40; inflation 10,20)."),
     levels: str = typer.Option("-0.5,0,1,2", "--levels", help="Refinements k of the 'surface' panels (each halves every panel size; -0.5: every size times sqrt(2), 'surface-lean'), or preset names, comma-separated."),
     mech_levels: Optional[str] = typer.Option(None, "--mech-levels", help="Instead: the scene's surface level at these mechanics levels, comma-separated (the last is the reference)."),
+    h_sheet: Optional[str] = typer.Option(None, "--h-sheet", help="Panels at most this many times the gap to the nearest other sheet of the surface (a wall's other face) at refinement 0, or 'none' (default: the solver's, 2)."),
     json: str = typer.Option("bench-surface.json", "--json", help="Where to write the results."),
 ) -> None:
     """Surface boundary elements: readouts at a refinement sequence on the paper's example frames, their convergence and time per frame."""
@@ -340,7 +341,18 @@ def bench_surface(
         write_json(res, json)
         typer.echo(f"wrote {json}")
         return
-    res = surface.run(scene, family, fr, levels=tuple(ks))
+    settings = None
+    if h_sheet is not None:
+        from cfsgen.solvers.bem.surface import SurfaceSettings
+
+        try:
+            hs = None if h_sheet.strip().lower() == "none" else float(h_sheet)
+        except ValueError:
+            hs = -1.0
+        if hs is not None and not (hs > 0 and hs < float("inf")):
+            fail(f"--h-sheet: a positive number or 'none', got {h_sheet!r}")
+        settings = SurfaceSettings(h_sheet=hs)
+    res = surface.run(scene, family, fr, levels=tuple(ks), settings=settings)
     typer.echo(surface.table(res))
     write_json(res, json)
     typer.echo(f"wrote {json}")

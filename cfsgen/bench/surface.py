@@ -88,6 +88,7 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
     scene = builtin_scene(scene_name)
     family, frames = _family_frames(scene, family, frames)
     settings = settings or SurfaceSettings()
+    default = settings == SurfaceSettings()  # only then is refinement k a preset
     mech, U, t_mech = _episode(scene, family, frames, load)
     out = {"scene": scene_name, "family": family, "load": load or {}, "frames": list(frames), "settings": repr(settings),
            "pairs": [list(p) for p in scene.readout_pairs()], "mechanics_s": t_mech, "levels": []}
@@ -97,7 +98,7 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
         solver = SurfaceSolver(scene, mech, st)
         t_build = time.perf_counter() - t0
         rest = solver.solve(None)
-        row = {"level": k, "preset": _preset(k), "key": st.key(), "panels": solver.n_panels, "build_s": t_build,
+        row = {"level": k, "preset": _preset(k) if default else "", "key": st.key(), "panels": solver.n_panels, "build_s": t_build,
                "rest_pF": (rest.C * 1e12).tolist(), "rest_s": rest.timings, "frames": {}}
         for t in frames:
             r = solver.solve(U[t])
@@ -171,7 +172,7 @@ def table(result: dict) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for row in r["levels"]:
         prev = (f"{100 * row['dc_of_largest']:.3f} %", f"{row['dc_of_per_readout']:.2f}", "yes" if row["converged"] else "no") if "dc_of_largest" in row else ("", "", "")
-        name = row.get("preset") or _preset(row["level"])
+        name = row["preset"] if "preset" in row else _preset(row["level"])
         lines.append(f"| {row['level']:g}{f' ({name})' if name else ''} | {row['panels']} | {row['time_per_frame_s']:.2f} | {100 * row['rest_vs_finest']:.3f} % | "
                      f"{prev[0]} | {prev[1]} | {100 * row['c_vs_finest_of_largest']:.3f} % | {prev[2]} |")
     fin = r["levels"][-1]

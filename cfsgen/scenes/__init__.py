@@ -180,7 +180,13 @@ def actuator() -> Scene:
         # graded there in three halvings (1.5 mm at the edges, 12 mm between),
         # read the gauge pressure about five times closer than uniform level 0
         # and closer than uniform level 1, at fewer unknowns than level 1.
-        discretisation=Discretisation(level=0, corner_grading=3),
+        # Electrostatics: the surface boundary elements at `surface` (3,172 panels, no wider than
+        # two wall thicknesses: SurfaceSettings.h_sheet), our choice, measured by cfs-bench surface
+        # --scene actuator (BENCHMARKS.md, "Surface boundary elements", the actuator): calibrated
+        # readouts within 0.51 % of the largest |c| of the finest set (23,788 panels), every readout
+        # within 0.38 of its own target, where the air grid (the default until 2026-12-24) is 1.97 %
+        # off and 2.9 times over; the rest value stays the flat-panel solver's ("bem").
+        discretisation=Discretisation(level=0, corner_grading=3, electrostatics_level="surface"),
     )
 
 
