@@ -232,7 +232,7 @@ def bench_mechanics(
         "towards a chamber's edges with a suffix gN (actuator: 0g3, the default); the last is the reference."
     ),
     scene: str = typer.Option("arm", help="arm (bending, twist_bend, twist_elongate) or actuator (inflation)."),
-    es_level: str = typer.Option("h20-sparse-coarsened", "--es-level", help="Electrostatics level of the calibrated readouts; 'none' skips them."),
+    es_level: Optional[str] = typer.Option(None, "--es-level", help="Electrostatics level of the calibrated readouts (default: the scene's own); 'none' skips them."),
     family: list[str] = typer.Option([], "--family", help="Run only these examples (repeatable; default: all of the scene's)."),
     frames: Optional[int] = typer.Option(None, "--frames", min=1, help="Only the first frames of every example (default: all)."),
     json_out: Path = typer.Option(Path("bench-mechanics.json"), "--json", help="Where to write the results."),
@@ -254,6 +254,8 @@ def bench_mechanics(
         bm.parse_candidates(levels, builtin_scene(scene))
     except ValueError as err:
         fail(f"--levels {err}")
+    if es_level is None:
+        es_level = builtin_scene(scene).discretisation.electrostatics_level
     es = None if es_level == "none" else es_level
     check_es_levels(scene, "--es-level", [es] if es is not None else [])
     prev = None

@@ -81,7 +81,7 @@ def test_builtin_scenes_are_valid_and_hash_stably():
     # boundary elements"; the actuator's move to the surface level `surface` moved the actuator's,
     # BENCHMARKS.md, "Surface boundary elements", the actuator)
     assert config_hash(arm()) == "1a0e3dde58b35ff1"  # mechanics level 2, surface-lean, rest extrapolated
-    assert config_hash(actuator()) == "9d56590b0e42cea0"  # level 0 graded in 3 halvings, surface, rest bem
+    assert config_hash(actuator()) == "f55cea5d7726ccfd"  # level 0 graded in 3 halvings, surface, rest extrapolated
     assert len(arm().readout_pairs()) == 24 and len(actuator().readout_pairs()) == 12
     assert arm().readout_pairs()[:6] == [(1, 1, 2), (1, 1, 3), (1, 1, 4), (1, 2, 3), (1, 2, 4), (1, 3, 4)]
     # the actuator's Ogden model is nearly incompressible, as docs/scenes.md asks

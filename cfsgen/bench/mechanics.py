@@ -10,7 +10,7 @@ records:
   (rigid-plate families);
 * chamber volume and gauge pressure (chamber scenes);
 * the calibrated readouts c = C / C_rest - 1 through one fixed
-  electrostatics level (default ``h20-sparse-coarsened``) on a few frames: the cost in c of
+  electrostatics level (default: the scene's own) on a few frames: the cost in c of
   the mechanics level alone, since the electrostatics is the same.
 
 How each error is normalised (the table headers say it too): a vector output
@@ -256,7 +256,7 @@ def reference_error(rows: list[dict]) -> dict[str, dict]:
 def run(
     scene_name: str = "arm",
     candidates: str = "0,1,2,3,4",
-    es_level: str | None = "h20-sparse-coarsened",
+    es_level: str | None = "scene",
     examples: tuple[str, ...] | None = None,
     factorize: str | None = None,
     frames: int | None = None,
@@ -264,12 +264,14 @@ def run(
 ) -> dict:
     """Run the scene's paper examples with each candidate; return the results as plain data.
 
-    ``es_level=None`` skips the calibrated readouts; ``frames`` shortens every example (tests);
+    ``es_level``: "scene" the scene's own electrostatics level, None skips the calibrated readouts; ``frames`` shortens every example (tests);
     ``reuse`` is an earlier result whose rows are taken instead of solving again where they
     were computed for the same mesh, episode and electrostatics level (so that adding a
     candidate does not rerun the reference).
     """
     scene = builtin_scene(scene_name)
+    if es_level == "scene":
+        es_level = scene.discretisation.electrostatics_level
     cands = parse_candidates(candidates, scene)
     examples = tuple(examples or EXAMPLES[scene_name])
     per_example = {}

@@ -13,8 +13,9 @@ Checks per converged frame of the mechanics:
 * gas law for inflation: |p_abs V - p_atm (V0 + Q t)| / (p_atm V);
 * admissibility: min det F > 0;
 * scaling cases (E_1kPa, E_1GPa): last tip displacement equal to the unscaled reference's;
-* readouts (the arm's cases, ``electrostatics=True``): every converged frame gets
-  them from the surface boundary elements (the scene's level, ``surface-lean`` for the arm), or fails with the
+* readouts (``electrostatics=True``): every converged frame gets them from the
+  surface boundary elements (the scene's level: ``surface-lean`` for the arm, ``surface`` for the
+  actuator since 2026-12-24), or fails with the
   solver's reason (a deformed surface that touches itself); a Maxwell matrix
   must be finite, with positive diagonal, negative off-diagonal entries and
   positive row sums (some flux of every conductor reaches infinity), and
@@ -242,7 +243,7 @@ def _readouts(res: "CaseResult", mech: Mechanics, loaded: list[FrameResult]) -> 
 
 
 def run_case(case: StressCase, short: bool = False, electrostatics: bool = True) -> CaseResult:
-    """One case; ``electrostatics``: also the readouts of every converged frame (the arm's cases)."""
+    """One case; ``electrostatics``: also the readouts of every converged frame."""
     n = case.short_frames if short else case.family.frames
     res = CaseResult(case.name, case.what, n)
     t0 = time.perf_counter()
@@ -250,7 +251,7 @@ def run_case(case: StressCase, short: bool = False, electrostatics: bool = True)
     recs = list(mech.episode(case.family, frames=n))
     res.time_s = time.perf_counter() - t0
     loaded = [r for r in recs[1:] if r.converged]
-    if electrostatics and loaded and mech.scene.geometry.chamber is None:
+    if electrostatics and loaded:
         _readouts(res, mech, loaded)
     res.frames_converged = len(loaded)
     res.converged = len(loaded) == n

@@ -17,11 +17,13 @@ from cfsgen.config import describe_mechanics
 __all__ = ["SHIPPED_CASES", "shipped", "shipped_scene", "cache_names", "compute_all", "regenerate"]
 
 #: (built-in scene, mechanics level or None for the scene's, electrostatics level or None, rest anchor or
-#: None for the scene's): the defaults, the arm's at mechanics level 0 (the tests' and quick runs'), and the arm at level 0 on the air grid's "h20-sparse-coarsened" and
+#: None for the scene's): the defaults, the arm's at mechanics level 0 (the tests' and quick runs'), the arm at level 0 on the air grid's "h20-sparse-coarsened" and
 #: "h20-sparse" levels anchored to the flat-panel rest value (the workflow's presets of the earlier results,
-#: and what a scene built on ``Discretisation(level=0)`` gets)
+#: and what a scene built on ``Discretisation(level=0)`` gets), and the actuator on the air grid's
+#: default, anchored likewise (its default until 2026-12-24, the independent check of its surface default)
 SHIPPED_CASES = (("arm", None, None, None), ("actuator", None, None, None), ("arm", 0, None, None),
-                 ("arm", 0, "h20-sparse-coarsened", "bem"), ("arm", 0, "h20-sparse", "bem"))
+                 ("arm", 0, "h20-sparse-coarsened", "bem"), ("arm", 0, "h20-sparse", "bem"),
+                 ("actuator", None, "h20-sparse-coarsened", "bem"))
 
 
 def shipped_scene(name: str, level: int | None, es_level: str | None, anchor: str | None = None):

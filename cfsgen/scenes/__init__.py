@@ -183,10 +183,13 @@ def actuator() -> Scene:
         # Electrostatics: the surface boundary elements at `surface` (3,172 panels, no wider than
         # two wall thicknesses: SurfaceSettings.h_sheet), our choice, measured by cfs-bench surface
         # --scene actuator (BENCHMARKS.md, "Surface boundary elements", the actuator): calibrated
-        # readouts within 0.51 % of the largest |c| of the finest set (23,788 panels), every readout
-        # within 0.38 of its own target, where the air grid (the default until 2026-12-24) is 1.97 %
-        # off and 2.9 times over; the rest value stays the flat-panel solver's ("bem").
-        discretisation=Discretisation(level=0, corner_grading=3, electrostatics_level="surface"),
+        # readouts within 0.49 % of the largest |c| of its second refinement (25,096 panels), every readout
+        # within 0.55 of its own target, where the air grid (the default until 2026-12-24) is 1.85 %
+        # off and 2.7 times over.  The rest value is the solver's own at its three refinements
+        # (3,172 / 7,776 / 25,096 panels), extrapolated where their order is in range, else the finest:
+        # within 0.25 % of the flat-panel solver's open-space value.
+        discretisation=Discretisation(level=0, corner_grading=3, electrostatics_level="surface",
+                                      rest_anchor="extrapolated"),
     )
 
 

@@ -93,8 +93,9 @@ def _check_physics(case: stress.StressCase, r: stress.CaseResult) -> None:
 
 
 # the arm's cases beyond what the air grid's map of a box carries (tip forces past the sampled range,
-# twists to 180 deg, with elongation): the test suite asks their readouts too (the benchmark asks every case's)
-READOUT_CASES = ("load_3x", "twist_180", "twist_180_elongate")
+# twists to 180 deg, with elongation) and the actuator's balloon (its surface default far past the
+# chamber's linear range): the test suite asks their readouts too (the benchmark asks every case's)
+READOUT_CASES = ("load_3x", "twist_180", "twist_180_elongate", "balloon")
 
 
 @pytest.mark.parametrize("case", stress.CASES, ids=lambda c: c.name)

@@ -67,7 +67,7 @@ def test_shipped_open_space_rest_recomputed():
     """The flat-panel boundary element anchor of the actuator (two dense solves, minutes)."""
     from cfsgen.solvers.bem.api import open_space_rest
 
-    r = anchors.shipped_scene("actuator", None, None)
+    r = anchors.shipped_scene("actuator", None, "h20-sparse-coarsened", "bem")  # the air grid's anchor
     C = open_space_rest(r.scene, use_cache=False)
     np.testing.assert_allclose(C, anchors.shipped(anchors.cache_names(r.scene, r.es_level)["bem"]), rtol=1e-9)
 

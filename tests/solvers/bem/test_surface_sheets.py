@@ -62,7 +62,7 @@ def test_gap_invariant_under_rigid_motion():
 def test_panels_no_wider_than_h_sheet_gaps(h_sheet):
     t = 0.1
     p = box_patches((0, 0, 0), (1, 1, t), 2, electrode=None)
-    off = SurfaceSystem(p, SurfaceSettings(h_max=0.5, h_edge=10, h_body=10))
+    off = SurfaceSystem(p, SurfaceSettings(h_max=0.5, h_edge=10, h_body=10, h_sheet=None))
     on = SurfaceSystem(p, SurfaceSettings(h_max=0.5, h_edge=10, h_body=10, h_sheet=h_sheet))
     L = p.lengths()[on.panels.patch]
     sides = (on.panels.box[:, [1, 3]] - on.panels.box[:, [0, 2]]) * L
@@ -70,6 +70,9 @@ def test_panels_no_wider_than_h_sheet_gaps(h_sheet):
     bound = np.minimum(0.5, h_sheet * gap)
     assert np.all(sides <= bound[:, None] * (1 + 1e-9))
     assert len(on) > len(off)  # the bound binds on the big faces (0.5 m patches, 0.1 m apart)
-    # the key changes with the setting, and leaves the settings without it as they were
-    assert SurfaceSettings(h_sheet=h_sheet).key() != SurfaceSettings().key()
+    # the key changes with the setting; off (None), it is left out of the key (the keys of the
+    # settings from before the setting existed)
+    assert SurfaceSettings(h_sheet=h_sheet).key() != SurfaceSettings(h_sheet=1.5 * h_sheet).key()
+    assert SurfaceSettings(h_sheet=None).key() != SurfaceSettings(h_sheet=h_sheet).key()
+    assert "h_sheet" not in repr(SurfaceSettings(h_sheet=None).key())
     assert SurfaceSettings(h_sheet=h_sheet).refined(1).h_sheet == h_sheet / 2

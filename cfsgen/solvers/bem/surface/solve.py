@@ -76,10 +76,10 @@ class SurfaceSettings:
     h_max: float = 1.5  # measured on the arm at rest (BENCHMARKS.md, "Surface boundary elements"): 3.0
     h_edge: float = 0.25  # read layer 2 1.2 % low against the finest level, 1.5 0.8 % for 15 % more panels
     h_body: float = 1.0
-    # Measured on the actuator's 3 mm walls (BENCHMARKS.md, "Surface boundary elements", the actuator):
-    # panels up to 2 wall thicknesses at `surface` read c within 0.5 % of the largest |c| of the finest
-    # set (23,788 panels), none 1.5 %; no effect where the other sheet is further than h_max / h_sheet
-    # (the arms: 100 mm across, the same panels)
+    # Our choice, measured on the actuator's 3 mm walls (BENCHMARKS.md, "Surface boundary elements",
+    # the actuator): panels up to two wall thicknesses wide at `surface` read c within the 0.5 % target
+    # of the finest set, without the bound three times further off; no effect where the other sheet is
+    # further than h_max / h_sheet (the arms, 100 mm across: the same panels)
     h_sheet: float | None = 2.0
     growth: float = 1.0
     edge_weights: bool = True
