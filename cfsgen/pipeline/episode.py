@@ -177,7 +177,8 @@ def with_capacitances(ds: xr.Dataset, scene: Scene, cap: FrameCapacitance, caps:
     own = ("boundary elements on the deformed body's surface, this level" if cap.kind == "surface"
            else "finite elements, this discretisation")
     how_rest = {"bem": "open space, flat-panel boundary elements (extrapolated in the smallest panel)",
-                "extrapolated": "open space, the surface boundary elements extrapolated to zero panel size",
+                "extrapolated": "open space, the surface boundary elements at three refinements extrapolated to zero "
+                                "panel size where their order is in range, else the finest",
                 "none": own}[anchor]
     how = how_rest if anchor == "none" else f"rest value ({how_rest}) times this solver's C / C_rest"
     ds["capacitance"] = (("frame", "readout"), C, {"units": "pF", "long_name": f"mutual capacitance C_ij: {how}"})
