@@ -48,6 +48,23 @@ def test_fresh_cache_uses_shipped_surface_rest(tmp_path, monkeypatch, arm_scene)
     assert not any(p.suffix == ".h5" for p in tmp_path.rglob("*"))
 
 
+def test_fresh_cache_uses_shipped_surface_rest_of_the_actuator(tmp_path, monkeypatch):
+    """The actuator's default (surface, extrapolated rest): its three refinements' rest solves (25,096
+    panels at the finest: minutes and about 10 GB) are never run on a fresh machine; the table has them."""
+    from cfsgen.pipeline.coupling import FrameCapacitance
+    from cfsgen.scenes import actuator
+    from cfsgen.solvers.mechanics import Mechanics
+
+    monkeypatch.setenv("CFSGEN_CACHE", str(tmp_path))
+    sc = actuator()
+    cap = FrameCapacitance(sc, Mechanics(sc))
+    assert cap.kind == "surface" and sc.discretisation.rest_anchor == "extrapolated"
+    names = anchors.cache_names(sc, cap.es_level)
+    np.testing.assert_array_equal(cap.C_rest, anchors.shipped(names["surface"]))
+    np.testing.assert_array_equal(cap.C_open, anchors.shipped(names["extrapolated"]))
+    assert not any(p.suffix == ".h5" for p in tmp_path.rglob("*"))
+
+
 def test_shipped_fem_rest_state_recomputed(arm_fe):
     """One rest solve of the arm's default level against its shipped value.
 
