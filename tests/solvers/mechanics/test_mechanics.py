@@ -586,3 +586,19 @@ def test_stiffness_at_rest_positive_definite(material):
     mu = np.linalg.eigvalsh(K)
     assert np.abs(mu[:6]).max() <= 1e-13 * mu[-1], mu[:7] / mu[-1]
     assert mu[6] > 1e-12 * mu[-1], mu[:7] / mu[-1]
+
+
+def test_probes_in_chunks_give_the_same_displacements(monkeypatch):
+    """Point evaluation in chunks (bounded memory of skfem's element finder) is the same matrix."""
+    from cfsgen.scenes import arm
+    from cfsgen.solvers.mechanics import Mechanics, probes as probes_module
+
+    mech = Mechanics(arm().model_copy(update={"discretisation": arm().discretisation.model_copy(update={"level": 0})}))
+    rng = np.random.default_rng(3)
+    lo, hi = np.array(mech.scene.geometry.body.lo), np.array(mech.scene.geometry.body.hi)
+    X = (lo[:, None] + (hi - lo)[:, None] * rng.random((3, 500))) * 0.999
+    u = rng.standard_normal(3 * mech.probes.basis.N)  # (x, y, z) per node of the scalar Q2 basis
+    whole = mech.probes.at(u, X)
+    monkeypatch.setattr(probes_module, "FINDER_PAIRS", 7 * mech.probes.basis.mesh.t.shape[1])  # chunks of 7 points
+    mech.probes._cache.clear()
+    np.testing.assert_array_equal(mech.probes.at(u, X), whole)
