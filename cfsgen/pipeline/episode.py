@@ -191,6 +191,7 @@ def with_capacitances(ds: xr.Dataset, scene: Scene, cap: FrameCapacitance, caps:
             ds["capacitance_rest_own"] = ("readout", C0_h, {"units": "pF", "long_name": f"C_ij at rest: {own}"})
         ds["capacitance_asymmetry"] = ("frame", np.array([c.asymmetry for c in caps]), {"units": "1", "long_name": "largest |K_ij - K_ji| / |K_ij| over the readouts (collocation: a measure of the discretisation error)"})
         ds["electrostatics_corrections"] = ("frame", np.array([c.iterations for c in caps]), {"units": "1", "long_name": "corrections with the episode's kept factorisation (0: a fresh LU)"})
+        ds["electrostatics_mirrors"] = ("frame", np.array([c.mirrors for c in caps]), {"units": "1", "long_name": "mirror planes of the deformed surface the solve split by (0: the full system; the same readouts to rounding)"})
         ds.attrs["electrostatics_dofs"] = int(caps[0].panels) if caps else 0
     else:
         ds["capacitance_rest_fem"] = ("readout", C0_h, {"units": "pF", "long_name": f"C_ij at rest: {own}"})

@@ -119,5 +119,5 @@ def readouts_from_stored(stored: xr.Dataset, scene: Scene, load) -> xr.Dataset:
 
 #: the variables an episode's electrostatics adds (replaced by :func:`readouts_from_stored`)
 _READOUT_VARIABLES = ("capacitance", "capacitance_rest", "capacitance_rest_fem", "capacitance_rest_own", "calibrated",
-                      "electrostatics_time", "capacitance_asymmetry", "electrostatics_corrections", "min_jacobian_air",
-                      "air_map_variant")
+                      "electrostatics_time", "capacitance_asymmetry", "electrostatics_corrections", "electrostatics_mirrors",
+                      "min_jacobian_air", "air_map_variant")

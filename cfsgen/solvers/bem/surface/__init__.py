@@ -22,6 +22,8 @@ Modules, one idea each:
   and :func:`~.quadrature.assemble_numpy`, the numpy twin of the kernel;
 * :mod:`.kernels`: the numba assembly of the dense single-layer and
   normal-field matrices over row ranges;
+* :mod:`.mirror`: the mirror planes of the panels, and the split of a frame that keeps
+  them into their classes of charge on one fundamental domain (exact, 2^m times less work);
 * :mod:`.solve`: settings, the collocation system and its LU solve.
 
 Public API (for the episode)::
@@ -32,7 +34,7 @@ Public API (for the episode)::
     res = solver.solve(frame.u)          # frame.u: FrameResult.u (n_dofs,), m; None or zeros = rest
     res.K          # (n_e, n_e) Maxwell matrix, F
     res.C          # readouts, F, in scene.readout_pairs() order (as CapacitanceResult.C)
-    res.panels, res.iterations, res.timings, res.points, res.charge, res.electrode
+    res.panels, res.iterations, res.mirrors, res.timings, res.points, res.charge, res.electrode
 
 ``SurfaceSettings`` is a frozen dataclass (defaults are our choice, sizes in
 units of the smallest electrode width); ``settings.key()`` names it for caches

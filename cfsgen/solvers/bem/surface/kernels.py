@@ -352,8 +352,8 @@ def _tree_near(j, xi, ni, nodes, box, kind, tbox, tc, tsize, tchild, tx, tw, gp,
 
 @numba.njit(cache=True, nogil=True)
 def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w, tbox, tc, tsize, tchild, tx, tw,
-                  gp, gw, dp, dw, far_ratio, far2_ratio, near_ratio, max_depth, mix, kappa, diag, d_row, first, stop,
-                  A, D):
+                  gp, gw, dp, dw, far_ratio, far2_ratio, near_ratio, max_depth, mix, kappa, diag, d_row, self_on,
+                  first, stop, A, D):
     """Rows ``first:stop`` of S and D (module notes), or of the system made of them.
 
     Parameters
@@ -374,6 +374,8 @@ def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w
     mix, kappa, diag : (n,) bool, float, float: row i of ``A`` is ``-kappa_i D[i] + diag_i e_i`` where
         ``mix[i]`` (a dielectric panel's interface condition), else ``S[i]``.
     d_row : (n,) row of ``D`` that keeps row i of the normal field, or -1 (not kept).
+    self_on : whether point i lies on panel i (its Duffy self term and ``diag``); False for the mirror
+        images of the points (:mod:`.mirror`), which lie on no panel of the fundamental domain.
     A, D : (n_rows_total, n) and (rows kept, n) outputs; rows first:stop of A, and their kept rows of D.
 
     With ``mix`` all False and ``d_row = arange(n)`` the outputs are S and D themselves.
@@ -409,7 +411,7 @@ def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w
                 S[0, j] += s_pt[g * n + j]
                 Dr[0, j] += d_pt[g * n + j]
         for j in range(n):
-            if j == i:
+            if j == i and self_on:
                 for a in range(9):
                     for b in range(3):
                         Pl[a, b] = nodes[j, a, b] - xi[b]
@@ -445,7 +447,8 @@ def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w
         if mix[i]:
             for j in range(n):
                 A[i, j] = -kappa[i] * Dr[0, j]
-            A[i, i] += diag[i]
+            if self_on:
+                A[i, i] += diag[i]
         else:
             for j in range(n):
                 A[i, j] = S[0, j]

@@ -35,6 +35,7 @@ from cfsgen.solvers.core.extrapolation import extrapolate
 from cfsgen.solvers.core.blas import single_threaded_blas
 from cfsgen.solvers.bem.surface.geometry import SurfaceGeometryError
 from cfsgen.solvers.bem.surface.kernels import assemble_rows, near_trees, panel_points_rows, tree_size
+from cfsgen.solvers.bem.surface.mirror import REL_TOL, Mirrors, find_mirrors, group
 from cfsgen.solvers.bem.surface.panels import Panels, build_panels
 from cfsgen.solvers.bem.surface.patches import EDGES, Patches, electrode_width, mechanics_patches, sheet_gap
 from cfsgen.solvers.bem.surface.quadrature import duffy_rule, gauss_square, weight_at, param_map
@@ -129,7 +130,9 @@ class SurfaceResult:
     asymmetry : largest ``|K_ij - K_ji| / |K_ij|`` over the readouts (collocation is not Galerkin:
         a measure of the discretisation error).
     panels : number of panels (unknowns).
-    iterations : corrections with a kept factorisation (0: a fresh LU).
+    iterations : corrections with a kept factorisation (0: a fresh LU; with mirror planes, the most of
+        any class).
+    mirrors : mirror planes the solve used (:mod:`.mirror`; 0: the full system).
     timings : s, "geometry", "assembly", "solve", "total".
     points : (n, 3) panel centres (collocation points) on the deformed surface, m.
     charge : (n, n_e) free + polarisation charge of each panel per excitation, C (total charge
@@ -142,6 +145,7 @@ class SurfaceResult:
     asymmetry: float
     panels: int
     iterations: int = 0
+    mirrors: int = 0
     timings: dict = field(default_factory=dict)
     points: np.ndarray | None = None
     charge: np.ndarray | None = None
@@ -164,6 +168,8 @@ class KeptFactor:
     lu: tuple | None = None
     history: list = field(default_factory=list)  # the last frames' charges, newest first (at most 4)
     factorisations: int = 0
+    # with mirror planes (:mod:`.mirror`), one kept factorisation per (planes, class), counted in the total above
+    parts: dict = field(default_factory=dict)
 
     def start(self) -> np.ndarray:
         """The first guess: the cubic through the last four frames' charges (frames are even load
@@ -180,6 +186,9 @@ def _corrected(A: np.ndarray, rhs: np.ndarray, kept: KeptFactor, rtol: float, ma
     """Solution of ``A x = rhs`` by corrections with ``kept``'s factorisation, and the steps; None if too slow."""
     x = kept.start()
     norm_b = np.linalg.norm(rhs, axis=0)
+    # a column without right-hand side (an electrode with no part in a mirror class) is measured against
+    # the largest (every column has one in the full system: unchanged there)
+    norm_b = np.where(norm_b > 0, norm_b, norm_b.max())
     last = np.inf
     for step in range(max_steps + 1):
         r = rhs - A @ x
@@ -194,17 +203,25 @@ def _corrected(A: np.ndarray, rhs: np.ndarray, kept: KeptFactor, rtol: float, ma
 
 
 class SurfaceSystem:
-    """Panels on patches and their reference-only data; :meth:`solve` for given deformed nodes."""
+    """Panels on patches and their reference-only data; :meth:`solve` for given deformed nodes.
 
-    def __init__(self, patches: Patches, settings: SurfaceSettings, length: float = 1.0, n_electrodes: int | None = None):
+    ``mirrors``: solve a frame whose surface is symmetric in some of the panels' mirror planes
+    (:mod:`.mirror`) by their classes, on one fundamental domain (the same readouts to rounding, 2^m
+    times less assembly); False: always the full system.  ``panels``: these panels instead of
+    building them from the settings (a fundamental domain's).
+    """
+
+    def __init__(self, patches: Patches, settings: SurfaceSettings, length: float = 1.0, n_electrodes: int | None = None,
+                 mirrors: bool = True, panels: Panels | None = None):
         self.patches = patches
         self.settings = st = settings
         self.length = float(length)
-        h_max = st.h_max * length
-        if st.h_sheet is not None:  # panels no wider than h_sheet times the gap to the nearest other sheet
-            h_max = np.minimum(h_max, st.h_sheet * sheet_gap(patches, h_max / st.h_sheet))
-        self.panels: Panels = build_panels(patches, h_max, st.h_edge * length, st.h_body * length,
-                                           st.growth, st.edge_weights)
+        if panels is None:
+            h_max = st.h_max * length
+            if st.h_sheet is not None:  # panels no wider than h_sheet times the gap to the nearest other sheet
+                h_max = np.minimum(h_max, st.h_sheet * sheet_gap(patches, h_max / st.h_sheet))
+            panels = build_panels(patches, h_max, st.h_edge * length, st.h_body * length, st.growth, st.edge_weights)
+        self.panels: Panels = panels
         p = self.panels
         self.n_electrodes = patches.n_electrodes if n_electrodes is None else n_electrodes
         self.far_rule = gauss_square(st.q_far)
@@ -219,7 +236,11 @@ class SurfaceSystem:
         self.rhs = (p.electrode[:, None] == np.arange(self.n_electrodes)[None, :]).astype(float)
         self._apex = _collapsed_corners(patches, p)
         self._ref_geometry = None
-        self._ref_geometry = self.geometry(patches.nodes)
+        self._ref_geometry = g = self.geometry(patches.nodes)
+        X = patches.nodes.reshape(-1, 3)
+        self._mirror_tol = REL_TOL * float(np.linalg.norm(X.max(axis=0) - X.min(axis=0)))
+        self.mirrors = find_mirrors(p, g["centre"], g["diam"], g["area_w"], self.b_self, patches.nodes) if mirrors else ()
+        self._halves: dict = {}  # planes' axes -> (Mirrors, the system of their fundamental panels)
 
     def __len__(self) -> int:
         return len(self.panels)
@@ -357,7 +378,7 @@ class SurfaceSystem:
         return (g["centre"], g["normal"], g["nodes"], self.panels.box, self.panels.kind, g["centre"], g["diam"],
                 g["farthest"], g["far_x"], g["far_w"], g["tbox"], g["tc"], g["tsize"], g["tchild"], g["tx"], g["tw"],
                 gp, gw, dp, dw, float(st.far_ratio), float(st.far2_ratio) if st.far2_ratio is not None else np.inf,
-                float(st.near_ratio), int(st.max_depth), mix, self.kappa, self.b_self, d_row.astype(np.int64))
+                float(st.near_ratio), int(st.max_depth), mix, self.kappa, self.b_self, d_row.astype(np.int64), True)
 
     def assemble(self, g: dict) -> tuple[np.ndarray, np.ndarray]:
         """S and D (numba, row ranges on threads) for geometry ``g``."""
@@ -375,52 +396,124 @@ class SurfaceSystem:
         cellwise.fill(assemble_rows, self.assembly_args(g, system=True), n, (A, D_on))
         return A, D_on
 
-    def _linear_solve(self, A: np.ndarray, kept: KeptFactor | None) -> tuple[np.ndarray, int]:
-        """Charges of every excitation and the corrections taken: from ``kept`` if it can, else a fresh LU."""
-        c, steps = None, 0
+    def _linear_solve(self, A: np.ndarray, rhs: np.ndarray, kept: KeptFactor | None) -> tuple[np.ndarray, int, int]:
+        """Charges of every excitation, the corrections taken and the factorisations made (0 or 1):
+        from ``kept`` if it can, else a fresh LU."""
+        c, steps, fresh = None, 0, 0
         if kept is not None and kept.lu is not None:
-            c, steps = _corrected(A, self.rhs, kept, self.settings.solve_rtol, self.settings.max_corrections)
+            c, steps = _corrected(A, rhs, kept, self.settings.solve_rtol, self.settings.max_corrections)
         if c is None:  # LU, all excitations (BLAS-3)
             lu = sla.lu_factor(A, overwrite_a=True, check_finite=False)
-            c = sla.lu_solve(lu, self.rhs, check_finite=False)
-            steps = 0
+            c = sla.lu_solve(lu, rhs, check_finite=False)
+            steps, fresh = 0, 1
             if kept is not None:
                 kept.lu = lu
                 kept.factorisations += 1
         if kept is not None:
             kept.keep(c)
-        return c, steps
+        return c, steps, fresh
+
+    def _half(self, nodes: np.ndarray) -> tuple | None:
+        """(Mirrors, fundamental system) of the mirror planes in which patch nodes ``nodes`` are symmetric, or None."""
+        held = tuple(m for m in self.mirrors if m.holds(nodes, self._mirror_tol))
+        if not held:
+            return None
+        axes = tuple(m.axis for m in held)
+        if axes not in self._halves:
+            G = group(held, self._ref_geometry["centre"])
+            p = self.panels
+            sub = Panels(p.patch[G.fundamental], p.box[G.fundamental], p.kind[G.fundamental],
+                         p.electrode[G.fundamental], p.eps_behind[G.fundamental], p.eps_front[G.fundamental])
+            half = SurfaceSystem(self.patches, self.settings, self.length, self.n_electrodes, mirrors=False, panels=sub)
+            self._halves[axes] = (G, half)
+        return self._halves[axes]
+
+    def _maxwell(self, c: np.ndarray, E: np.ndarray, area_w: np.ndarray) -> np.ndarray:
+        """Maxwell matrix (n_e, n_e), F, from every panel's charges ``c`` (n, n_e), the normal field at the
+        electrode panels' points ``E`` (n_on, n_e) and the panels' weighted areas ``area_w`` (n,)."""
+        p = self.panels
+        jj = np.flatnonzero(p.electrode >= 0)
+        eb, ef = p.eps_behind[jj], p.eps_front[jj]
+        aw = area_w[jj]
+        free = EPS0 * aw[:, None] * ((ef - eb)[:, None] * E / self.b_self[jj, None] + 0.5 * (ef + eb)[:, None] * c[jj])
+        K = np.zeros((self.n_electrodes, self.n_electrodes))
+        np.add.at(K, p.electrode[jj], free)
+        return K
 
     def solve(self, patch_nodes: np.ndarray | None = None, pairs=None, kept: KeptFactor | None = None) -> SurfaceResult:
         """Maxwell matrix of the surface with deformed ``patch_nodes`` (None: the reference).
 
         ``kept``: a factorisation to correct from (and to update); None: a fresh LU, kept nowhere.
+        A surface symmetric in some mirror planes of the panels is solved by their classes (:mod:`.mirror`).
         """
         t0 = time.perf_counter()
+        half = self._half(self.patches.nodes if patch_nodes is None else patch_nodes) if self.mirrors else None
+        if half is not None:
+            return self._solve_mirrored(*half, patch_nodes, pairs, kept, t0)
         g = self._ref_geometry if patch_nodes is None else self.geometry(patch_nodes)
         t1 = time.perf_counter()
         A, D_on = self.assemble_system(g)
         t2 = time.perf_counter()
-        p = self.panels
-        on = p.electrode >= 0
         with single_threaded_blas():  # the same bits at any thread count (core.blas)
-            c, steps = self._linear_solve(A, kept)
+            c, steps, _ = self._linear_solve(A, self.rhs, kept)
             E = D_on @ c  # normal field at the electrode panels' points
-        jj = np.flatnonzero(on)
-        eb, ef = p.eps_behind[jj], p.eps_front[jj]
-        aw = g["area_w"][jj]
-        free = EPS0 * aw[:, None] * ((ef - eb)[:, None] * E / self.b_self[jj, None] + 0.5 * (ef + eb)[:, None] * c[jj])
-        K = np.zeros((self.n_electrodes, self.n_electrodes))
-        np.add.at(K, p.electrode[jj], free)
+        K = self._maxwell(c, E, g["area_w"])
         t3 = time.perf_counter()
+        return self._result(K, pairs, steps, 0, (t0, t1, t2, t3), g["centre"], EPS0 * g["area_w"][:, None] * c)
+
+    def _solve_mirrored(self, G: Mirrors, half: "SurfaceSystem", patch_nodes, pairs, kept, t0) -> SurfaceResult:
+        """:meth:`solve` by the classes of the mirror group ``G``, on its fundamental panels (``half``)."""
+        n, nf = len(self), len(half)
+        g = half._ref_geometry if patch_nodes is None else half.geometry(patch_nodes)
+        centre = np.empty((n, 3))
+        for k in range(G.order):
+            centre[G.perm[k]] = G.apply(k, g["centre"])
+        if patch_nodes is not None:  # contact across a plane too: every panel, the images included
+            self._check_contact({"centre": centre, "diam": G.spread(g["diam"], n)})
+        t1 = time.perf_counter()
+        # rows of each group element: the fundamental panels seen from the element's images of the points
+        args = list(half.assembly_args(g, system=True))
+        on_f = np.flatnonzero(half.panels.electrode >= 0)
+        A = np.empty((G.order, nf, nf))
+        D = np.empty((G.order, on_f.size, nf))
+        for k in range(G.order):
+            args[0] = np.ascontiguousarray(G.apply(k, g["centre"]))
+            args[1] = np.ascontiguousarray(G.apply(k, g["normal"], vector=True))
+            args[-1] = k == 0
+            cellwise.fill(assemble_rows, tuple(args), nf, (A[k], D[k]))
+        t2 = time.perf_counter()
+        b = G.split(self.rhs)
+        x = np.zeros((G.order, nf, self.n_electrodes))
+        E = np.zeros_like(x)
+        steps = 0
+        with single_threaded_blas():
+            for c in range(G.order):
+                if not b[c].any():  # no electrode has a part in this class: no charge in it
+                    continue
+                Ac = np.einsum("g,gij->ij", G.chi[c], A)
+                part = None if kept is None else kept.parts.setdefault((G.axes, c), KeptFactor())
+                x[c], s, fresh = half._linear_solve(Ac, b[c], part)
+                steps = max(steps, s)
+                if kept is not None:
+                    kept.factorisations += fresh
+                E[c, on_f] = np.einsum("g,gij->ij", G.chi[c], D) @ x[c]
+        c_full = G.join(x, n)
+        E_full = G.join(E, n)[self.panels.electrode >= 0]
+        area_w = G.spread(g["area_w"], n)
+        K = self._maxwell(c_full, E_full, area_w)
+        t3 = time.perf_counter()
+        return self._result(K, pairs, steps, len(G.mirrors), (t0, t1, t2, t3), centre, EPS0 * area_w[:, None] * c_full)
+
+    def _result(self, K, pairs, steps, mirrors, t, points, charge) -> SurfaceResult:
+        t0, t1, t2, t3 = t
         if pairs:
             C = np.array([-(K[j - 1, i - 1] + K[i - 1, j - 1]) / 2 for _, i, j in pairs])
             asym = max(abs(K[j - 1, i - 1] - K[i - 1, j - 1]) / abs(K[j - 1, i - 1]) for _, i, j in pairs)
         else:
             C, asym = np.zeros(0), 0.0
-        return SurfaceResult(K=K, C=C, asymmetry=float(asym), panels=len(p), iterations=steps,
+        return SurfaceResult(K=K, C=C, asymmetry=float(asym), panels=len(self.panels), iterations=steps, mirrors=mirrors,
                              timings={"geometry": t1 - t0, "assembly": t2 - t1, "solve": t3 - t2, "total": t3 - t0},
-                             points=g["centre"], charge=EPS0 * g["area_w"][:, None] * c, electrode=p.electrode.copy())
+                             points=points, charge=charge, electrode=self.panels.electrode.copy())
 
 
 def _collapsed_corners(patches: Patches, panels: Panels) -> tuple | None:
@@ -457,16 +550,19 @@ class SurfaceSolver:
     mechanics : the scene's :class:`cfsgen.solvers.mechanics.Mechanics` (its hex27 boundary faces
         become the patches; a frame's ``FrameResult.u`` moves them).
     settings : :class:`SurfaceSettings` (default: ours); sizes relative to the smallest electrode width.
+    mirrors : split frames symmetric in the panels' mirror planes by their classes (:mod:`.mirror`: the
+        same readouts to rounding, less time); False: always the full system.
     """
 
-    def __init__(self, scene, mechanics, settings: SurfaceSettings | None = None):
+    def __init__(self, scene, mechanics, settings: SurfaceSettings | None = None, mirrors: bool = True):
         self.scene = scene
         self.settings = settings or SurfaceSettings()
         self.patches = mechanics_patches(scene, mechanics)
         places = scene.electrode_placements()  # none on a body whose electrodes are its mesh's faces
         width = (min(min(pl.s[1] - pl.s[0], pl.z[1] - pl.z[0]) for pl in places) if places
                  else electrode_width(self.patches))
-        self.system = SurfaceSystem(self.patches, self.settings, width, n_electrodes=len(places) or self.patches.n_electrodes)
+        self.system = SurfaceSystem(self.patches, self.settings, width, n_electrodes=len(places) or self.patches.n_electrodes,
+                                    mirrors=mirrors)
         self.pairs = tuple(scene.readout_pairs())
         self._X = self.patches.nodes
         self.kept = KeptFactor()  # the frames' factorisation (the rest solve keeps none)
