@@ -83,7 +83,7 @@ def sim(
     family: str = typer.Argument(..., help="Episode family: bending, twist_bend, twist_elongate (arm); inflation (actuator)."),
     set_: list[str] = typer.Option([], "--set", help="Load parameter override key=value, e.g. --set vx=-1.2 --set axis=0,0,-1."),
     level: Optional[int] = typer.Option(None, "--level", help="Mechanics discretisation level (0 = coarsest)."),
-    es_level: Optional[str] = typer.Option(None, "--es-level", help="Electrostatics level: the air grid's " + ", ".join(ES_LEVEL_NAMES) + " (coarse to fine; the first is the default), or the body-surface boundary elements' " + ", ".join(SURFACE_LEVEL_NAMES) + "."),
+    es_level: Optional[str] = typer.Option(None, "--es-level", help="Electrostatics level (default: the scene's; surface-lean for the arm, surface for the actuator): the body-surface boundary elements' " + ", ".join(SURFACE_LEVEL_NAMES) + ", or the air grid's " + ", ".join(ES_LEVEL_NAMES) + " (coarse to fine)."),
     frames: Optional[int] = typer.Option(None, "--frames", help="Number of frames (default: the family's)."),
     out: Optional[Path] = typer.Option(None, "--out", help="NetCDF file to write (default: SCENE-FAMILY.nc)."),
     config: Optional[Path] = typer.Option(None, "--config", help="Scene config TOML (see README)."),

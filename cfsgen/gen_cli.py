@@ -205,7 +205,7 @@ def generate(
     workers: Annotated[int, typer.Option(help="Local worker processes (joblib/loky).")] = 1,
     scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (overrides --workers).")] = None,
     level: Annotated[Optional[int], typer.Option(help="Discretisation level 0..5 (default: the scene's).")] = None,
-    es_level: Annotated[Optional[str], typer.Option("--es-level", help="Electrostatics level: the air grid's " + ", ".join(ES_LEVEL_NAMES) + " (coarse to fine; the first is the default), or the body-surface boundary elements' " + ", ".join(SURFACE_LEVEL_NAMES) + ".")] = None,
+    es_level: Annotated[Optional[str], typer.Option("--es-level", help="Electrostatics level (default: the scene's; surface-lean for the arm, surface for the actuator): the body-surface boundary elements' " + ", ".join(SURFACE_LEVEL_NAMES) + ", or the air grid's " + ", ".join(ES_LEVEL_NAMES) + " (coarse to fine).")] = None,
     config: Annotated[Optional[Path], typer.Option(help="Scene config TOML (e.g. base = \"arm\" plus overrides).")] = None,
     frames: Annotated[Optional[int], typer.Option(help="Frames per episode (default: the family's, 40 for the arm).")] = None,
     ranges: Annotated[Optional[Path], typer.Option(help="Sampling ranges TOML, a table per family, e.g. bending: vx = [-2.0, 2.0].")] = None,
