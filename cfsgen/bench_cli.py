@@ -320,6 +320,7 @@ def bench_surface(
     levels: str = typer.Option("-0.5,0,1,2", "--levels", help="Refinements k of the 'surface' panels (each halves every panel size; -0.5: every size times sqrt(2), 'surface-lean'), or preset names, comma-separated."),
     mech_levels: Optional[str] = typer.Option(None, "--mech-levels", help="Instead: the scene's surface level at these mechanics levels, comma-separated (the last is the reference)."),
     h_sheet: Optional[str] = typer.Option(None, "--h-sheet", help="Panels at most this many times the gap to the nearest other sheet of the surface (a wall's other face) at refinement 0, or 'none' (default: the solver's, 2)."),
+    mirrors: bool = typer.Option(False, "--mirrors", help="Instead: the scene's surface level over its example episode in order, with and without its mirror planes, alternated twice (time per frame, readouts' difference)."),
     json: str = typer.Option("bench-surface.json", "--json", help="Where to write the results."),
 ) -> None:
     """Surface boundary elements: readouts at a refinement sequence on the paper's example frames, their convergence and time per frame."""
@@ -332,6 +333,12 @@ def bench_surface(
     fr = tuple(_ints("--frames", frames)) if frames else None
     if fr is not None and min(fr) < 1:
         fail(f"--frames: frames start at 1, got {frames!r}")
+    if mirrors:
+        res = surface.mirror_pairs(scene, family)
+        typer.echo(surface.mirror_table(res))
+        write_json(res, json)
+        typer.echo(f"wrote {json}")
+        return
     if mech_levels is not None:
         ms = _ints("--mech-levels", mech_levels)
         if not ms or min(ms) < 0:

@@ -28,7 +28,7 @@ from cfsgen.scenes import builtin_scene
 from cfsgen.solvers.bem.surface import SurfaceSettings, SurfaceSolver
 from cfsgen.solvers.mechanics import Mechanics
 
-__all__ = ["PAPER_FRAMES", "FAMILY_FRAMES", "mechanics_levels", "mechanics_table", "run", "table"]
+__all__ = ["PAPER_FRAMES", "FAMILY_FRAMES", "mechanics_levels", "mechanics_table", "mirror_pairs", "mirror_table", "run", "table"]
 
 # the frames issue 32 asks for, per (scene, family)
 PAPER_FRAMES = {("arm", "bending"): (10, 20, 40), ("arm", "twist_bend"): (13, 26, 40), ("actuator", "inflation"): (10, 20)}
@@ -183,6 +183,60 @@ def table(result: dict) -> str:
                      f"differs from the finest surface level by up to {100 * f['rest_surface_vs_flat']:.2f} %, c by "
                      f"{100 * f['c_surface_vs_flat_of_largest']:.3f} % of the largest |c| (per level: "
                      + ", ".join(f"{100 * e:.3f} %" for e in f["c_levels_vs_flat_of_largest"]) + ")")
+    return "\n".join(lines)
+
+
+def mirror_pairs(scene_name: str = "actuator", family: str | None = None, rounds: int = 2) -> dict:
+    """The scene's surface level over every frame of its example episode, in order as an episode runs
+    them (kept factorisations), with and without the mirror planes (:mod:`cfsgen.solvers.bem.surface.mirror`),
+    alternated ``rounds`` times in this process.
+
+    Returns a JSON-able dict: per run the median, mean and first frame's time of a frame's surface
+    solve (s), corrections per frame, factorisations, the planes each frame used; and the largest
+    difference of the readouts between the two (of the largest |C|).
+    """
+    from cfsgen.resolve import electrostatics_of
+
+    scene = builtin_scene(scene_name)
+    family = _family_frames(scene, family, None)[0]
+    n = FAMILIES[family]().frames
+    mech, U, t_mech = _episode(scene, family, tuple(range(1, n + 1)))
+    settings = electrostatics_of(scene)
+    if not isinstance(settings, SurfaceSettings):
+        raise ValueError(f"scene {scene_name!r}: its electrostatics is not a surface level")
+    out = {"scene": scene_name, "family": family, "frames": n, "settings": settings.key(), "mechanics_s": t_mech, "runs": []}
+    C = {}
+    for rnd in range(rounds):
+        for mirrors in (True, False):
+            sol = SurfaceSolver(scene, mech, settings, mirrors=mirrors)
+            t, it, planes, Cs = [], [], [], []
+            for k in range(1, n + 1):
+                t0 = time.perf_counter()
+                r = sol.solve(U[k])
+                t.append(time.perf_counter() - t0)
+                it.append(r.iterations)
+                planes.append(r.mirrors)
+                Cs.append(r.C)
+            C.setdefault(mirrors, np.array(Cs))
+            out["runs"].append({"round": rnd + 1, "mirrors": mirrors, "panels": sol.n_panels, "median_s": float(np.median(t)),
+                                "mean_s": float(np.mean(t)), "first_s": t[0], "corrections_per_frame": float(np.mean(it[1:])),
+                                "factorisations": sol.kept.factorisations, "planes": planes})
+    out["C_difference_of_largest"] = float(np.abs(C[True] - C[False]).max() / np.abs(C[False]).max())
+    return out
+
+
+def mirror_table(result: dict) -> str:
+    """:func:`mirror_pairs` as a markdown table."""
+    r = result
+    lines = [f"{r['scene']} {r['family']}, {r['frames']} frames in episode order, {r['runs'][0]['panels']} panels ({r['settings']})", "",
+             "| round | surface solve | planes per frame | median per frame | mean | first frame | corrections per frame | factorisations |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in r["runs"]:
+        planes = sorted(set(row["planes"]))
+        lines.append(f"| {row['round']} | {'with its mirror planes' if row['mirrors'] else 'full system'} | {', '.join(map(str, planes))} | "
+                     f"{row['median_s']:.3f} s | {row['mean_s']:.3f} s | {row['first_s']:.3f} s | {row['corrections_per_frame']:.2f} | "
+                     f"{row['factorisations']} |")
+    lines += ["", f"readouts with and without the planes differ by at most {r['C_difference_of_largest']:.2g} of the largest |C|"]
     return "\n".join(lines)
 
 
