@@ -15,7 +15,7 @@ Checks per converged frame of the mechanics:
 * scaling cases (E_1kPa, E_1GPa): last tip displacement equal to the unscaled reference's;
 * readouts (``electrostatics=True``): every converged frame gets them from the
   surface boundary elements (the scene's level: ``surface-lean`` for the arm, ``surface`` for the
-  actuator since 2026-12-24), or fails with the
+  actuator), or fails with the
   solver's reason (a deformed surface that touches itself); a Maxwell matrix
   must be finite, with positive diagonal, negative off-diagonal entries and
   positive row sums (some flux of every conductor reaches infinity), and

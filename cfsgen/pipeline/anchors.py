@@ -20,7 +20,7 @@ __all__ = ["SHIPPED_CASES", "shipped", "shipped_scene", "cache_names", "compute_
 #: None for the scene's): the defaults, the arm's at mechanics level 0 (the tests' and quick runs'), the arm at level 0 on the air grid's "h20-sparse-coarsened" and
 #: "h20-sparse" levels anchored to the flat-panel rest value (the workflow's presets of the earlier results,
 #: and what a scene built on ``Discretisation(level=0)`` gets), and the actuator on the air grid's
-#: default, anchored likewise (its default until 2026-12-24, the independent check of its surface default)
+#: default, anchored likewise (its former default, the independent check of its surface default)
 SHIPPED_CASES = (("arm", None, None, None), ("actuator", None, None, None), ("arm", 0, None, None),
                  ("arm", 0, "h20-sparse-coarsened", "bem"), ("arm", 0, "h20-sparse", "bem"),
                  ("actuator", None, "h20-sparse-coarsened", "bem"))

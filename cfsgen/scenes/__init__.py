@@ -180,14 +180,12 @@ def actuator() -> Scene:
         # graded there in three halvings (1.5 mm at the edges, 12 mm between),
         # read the gauge pressure about five times closer than uniform level 0
         # and closer than uniform level 1, at fewer unknowns than level 1.
-        # Electrostatics: the surface boundary elements at `surface` (3,172 panels, no wider than
-        # two wall thicknesses: SurfaceSettings.h_sheet), our choice, measured by cfs-bench surface
-        # --scene actuator (BENCHMARKS.md, "Surface boundary elements", the actuator): calibrated
-        # readouts within 0.49 % of the largest |c| of its second refinement (25,096 panels), every readout
-        # within 0.55 of its own target, where the air grid (the default until 2026-12-24) is 1.85 %
-        # off and 2.7 times over.  The rest value is the solver's own at its three refinements
-        # (3,172 / 7,776 / 25,096 panels), extrapolated where their order is in range, else the finest:
-        # within 0.25 % of the flat-panel solver's open-space value.
+        # Electrostatics: the surface boundary elements at `surface` (panels no wider than two wall
+        # thicknesses: SurfaceSettings.h_sheet), our choice, measured by cfs-bench surface --scene
+        # actuator (BENCHMARKS.md, "Surface boundary elements", the actuator): the cheapest level within
+        # the calibrated target of its converged refinements, where the air grid is not.  The rest value
+        # is the solver's own at its three refinements, extrapolated where their order is in range,
+        # else the finest (checked there against the flat-panel solver's open-space value).
         discretisation=Discretisation(level=0, corner_grading=3, electrostatics_level="surface",
                                       rest_anchor="extrapolated"),
     )

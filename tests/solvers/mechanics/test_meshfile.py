@@ -152,8 +152,7 @@ def test_box_scenes_dump_and_hash_as_before_mesh_files():
     from cfsgen.scenes import actuator
 
     assert "mesh" not in arm().model_dump(mode="json")["geometry"]
-    # the pins tests/test_config.py has (the scenes' electrostatics defaults moved them: the arm's since
-    # 3934dc7, the actuator's on 2026-12-24)
+    # the pins tests/test_config.py has (the scenes' surface electrostatics defaults moved both)
     assert (config_hash(arm()), config_hash(actuator())) == ("1a0e3dde58b35ff1", "f55cea5d7726ccfd")
     assert "cylinder" not in arm().model_dump(mode="json")["geometry"]
     sc = file_scene(Path("a.msh"), "mm")
