@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 from cfsgen.config import Scene
 from cfsgen.solvers.bem.panels import Panels
 
-__all__ = ["Symmetry", "mirror_axes", "panel_symmetry", "trivial_symmetry"]
+__all__ = ["Symmetry", "characters", "mirror_axes", "panel_symmetry", "trivial_symmetry"]
 
 _TOL = 1e-9  # m
 
@@ -82,6 +82,15 @@ class Symmetry:
         return self.perm.shape[0]
 
 
+def characters(m: int) -> tuple[list[tuple[int, ...]], np.ndarray]:
+    """The elements of the group of ``m`` commuting mirrors (which mirrors each applies, 0 or 1 per
+    mirror; element 0 the identity) and its character table ``chi`` (2^m, 2^m) of +-1: class ``c``
+    changes sign under element ``g`` by ``chi[c, g]``."""
+    elements = list(product((0, 1), repeat=m))
+    chi = np.array([[(-1.0) ** sum(b * w for b, w in zip(cls, which)) for which in elements] for cls in elements])
+    return elements, chi
+
+
 def trivial_symmetry(n: int) -> Symmetry:
     """The identity only: the full problem."""
     return Symmetry(np.arange(n), np.arange(n)[None, :], np.ones((1, 1)))
@@ -106,7 +115,7 @@ def panel_symmetry(p: Panels, axes: tuple[int, ...], centre) -> Symmetry:
     fund = np.flatnonzero(np.all(np.stack([cen[:, a] > centre[a] + _TOL for a in axes]), axis=0))
     if len(fund) * 2**m != len(p):
         raise ValueError(f"{len(p)} panels do not split into 2^{m} images of {len(fund)} fundamental ones")
-    elements = list(product((0, 1), repeat=m))  # which mirrors each element applies
+    elements, chi = characters(m)
     perm = np.empty((len(elements), len(fund)), dtype=np.int64)
     for g, which in enumerate(elements):
         lo, hi, sign = p.lo[fund].copy(), p.hi[fund].copy(), p.sign[fund].copy()
@@ -118,5 +127,4 @@ def panel_symmetry(p: Panels, axes: tuple[int, ...], centre) -> Symmetry:
         if np.any(dist > _TOL):
             raise ValueError(f"panels are not symmetric under reflection {which} about axes {axes}")
         perm[g] = idx
-    chi = np.array([[(-1.0) ** sum(b * w for b, w in zip(cls, which)) for which in elements] for cls in elements])
     return Symmetry(fund, perm, chi)

@@ -26,10 +26,10 @@ solve.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import product
-
 import numpy as np
 from scipy.spatial import cKDTree
+
+from cfsgen.solvers.bem.symmetry import characters
 
 __all__ = ["REL_TOL", "Mirror", "Mirrors", "find_mirrors", "group"]
 
@@ -186,7 +186,7 @@ def group(mirrors: tuple[Mirror, ...], centre: np.ndarray) -> Mirrors:
     for mi in mirrors:
         beyond &= centre[:, mi.axis] > mi.plane
     fund = np.flatnonzero(beyond)
-    elements = list(product((0, 1), repeat=m))
+    elements, chi = characters(m)
     perm = np.empty((len(elements), fund.size), dtype=np.int64)
     flips = np.ones((len(elements), 3))
     for g, which in enumerate(elements):
@@ -198,5 +198,4 @@ def group(mirrors: tuple[Mirror, ...], centre: np.ndarray) -> Mirrors:
         perm[g] = idx
     if np.unique(perm).size != len(centre):
         raise ValueError("the mirror images of the fundamental panels do not cover the surface once")
-    chi = np.array([[(-1.0) ** sum(b * w for b, w in zip(cls, which)) for which in elements] for cls in elements])
     return Mirrors(tuple(mirrors), fund, perm, flips, chi)

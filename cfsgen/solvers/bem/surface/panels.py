@@ -22,7 +22,7 @@ quadrature (:mod:`.quadrature`) absorbs that weight by a change of variable.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -57,6 +57,10 @@ class Panels:
 
     def __len__(self) -> int:
         return self.patch.size
+
+    def take(self, index: np.ndarray) -> "Panels":
+        """The panels ``index`` (an index array), in that order."""
+        return Panels(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
 
 def features(p: Patches, k: int) -> list[tuple]:

@@ -246,10 +246,11 @@ class SurfaceSystem:
         return len(self.panels)
 
     # ------------------------------------------------------------------ geometry
-    def geometry(self, patch_nodes: np.ndarray) -> dict:
+    def geometry(self, patch_nodes: np.ndarray, contact: bool = True) -> dict:
         """Per-panel geometry on patches with nodes ``patch_nodes`` (n_patches, 9, 3), m; checked.
 
-        Raises :class:`SurfaceGeometryError` for a degenerate panel or a self-touching surface.
+        Raises :class:`SurfaceGeometryError` for a degenerate panel or (``contact``) a self-touching
+        surface; a fundamental domain's caller checks contact over all its images instead.
         """
         p = self.panels
         nodes = np.ascontiguousarray(patch_nodes[p.patch])
@@ -303,7 +304,7 @@ class SurfaceSystem:
         x, w = (g["far2_x"], g["far2_w"]) if self.settings.far2_ratio is not None else (g["far_x"], g["far_w"])
         g["farthest"] = np.ascontiguousarray(np.concatenate([x.transpose(2, 1, 0), w.T[None]]).reshape(4, -1))
         g.update(self._trees(nodes))
-        if self._ref_geometry is not None:
+        if self._ref_geometry is not None and contact:
             self._check_contact(g)
         return g
 
@@ -421,10 +422,8 @@ class SurfaceSystem:
         axes = tuple(m.axis for m in held)
         if axes not in self._halves:
             G = group(held, self._ref_geometry["centre"])
-            p = self.panels
-            sub = Panels(p.patch[G.fundamental], p.box[G.fundamental], p.kind[G.fundamental],
-                         p.electrode[G.fundamental], p.eps_behind[G.fundamental], p.eps_front[G.fundamental])
-            half = SurfaceSystem(self.patches, self.settings, self.length, self.n_electrodes, mirrors=False, panels=sub)
+            half = SurfaceSystem(self.patches, self.settings, self.length, self.n_electrodes, mirrors=False,
+                                 panels=self.panels.take(G.fundamental))
             self._halves[axes] = (G, half)
         return self._halves[axes]
 
@@ -464,7 +463,7 @@ class SurfaceSystem:
     def _solve_mirrored(self, G: Mirrors, half: "SurfaceSystem", patch_nodes, pairs, kept, t0) -> SurfaceResult:
         """:meth:`solve` by the classes of the mirror group ``G``, on its fundamental panels (``half``)."""
         n, nf = len(self), len(half)
-        g = half._ref_geometry if patch_nodes is None else half.geometry(patch_nodes)
+        g = half._ref_geometry if patch_nodes is None else half.geometry(patch_nodes, contact=False)
         centre = np.empty((n, 3))
         for k in range(G.order):
             centre[G.perm[k]] = G.apply(k, g["centre"])
