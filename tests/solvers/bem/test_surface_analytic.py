@@ -8,6 +8,7 @@ and patch sizes), or from successive differences where there is none.
 
 import numpy as np
 import pytest
+from scipy.special import ellipk, elliprf
 
 from cfsgen.solvers.bem.surface import EPS0, SurfaceSettings, solve_patches
 from cfsgen.solvers.bem.surface.patches import Patches, box_patches, disc_patches, plate_patches, sphere_patches
@@ -67,6 +68,63 @@ def test_thin_disc_8_eps0_R_edge_weights():
     assert np.all(_orders(err) > 1.0)
     assert abs(err[-1]) < 1.3e-4
     assert np.all(np.abs(plain) > 8 * np.abs(err))
+
+
+def test_disc_stretched_into_an_ellipse():
+    """A deformed frame with a closed form: the disc's patch nodes stretched by s = 2 along x make an
+    elliptic disc of semi-axes 2R and R, C = 4 pi eps0 a / K(m), m = 1 - (b/a)^2 (K the complete
+    elliptic integral of the first kind; a = b gives 8 eps0 R).  The panels and their edge weights are
+    the rest disc's, carried by the stretch (as a frame carries an electrode).  Measured (2026-12-24):
+    errors -7.73e-4, -2.06e-4, -8.89e-5 (orders 1.9, 1.2, as at rest) and the calibrated readout
+    C / C_rest - 1 within 7.8e-7, 2.6e-6, 2.2e-7 of the exact 0.456791: the stretch adds no error of its
+    own.  Asserted: orders > 1.0, finest within 1.3e-4 (the disc's bounds) and c within 5e-6 at every
+    level (144 .. 1504 panels), at least 15x below the rest error it cancels."""
+    s = 2.0
+    exact = 4 * np.pi * EPS0 * s / ellipk(1 - 1 / s**2)
+    err, dc = [], []
+    for k in (1, 2, 3):
+        p = disc_patches(1.0, 2**k)
+        st = SurfaceSettings(h_max=0.5, h_edge=0.2, h_body=1).refined(k)
+        X = p.nodes.copy()
+        X[..., 0] *= s
+        K, K0 = solve_patches(p, st, nodes=X).K[0, 0], solve_patches(p, st).K[0, 0]
+        err.append(K / exact - 1)
+        dc.append(K / K0 - exact / (8 * EPS0))
+    assert np.all(_orders(err) > 1.0)
+    assert abs(err[-1]) < 1.3e-4
+    assert np.all(np.abs(dc) < 5e-6)
+
+
+def test_confocal_ellipsoids_in_a_dielectric_shell():
+    """A deformed frame through a curved interface, closed form: a conducting ellipsoid of semi-axes
+    (1, 0.8, 0.6) in a confocal shell of eps_r = 3 (semi-axes squared plus 1.5), open space outside:
+    1/C = ((I(0) - I(lambda)) / eps_r + I(lambda)) / (8 pi eps0), I(lambda) = 2 R_F(a^2 + lambda, ...)
+    (Carlson's integral; concentric spheres are its special case).  The patches are the sphere-in-shell
+    test's (a = 1, b = 2), each surface's nodes scaled along the axes.  Measured (2026-12-24): errors
+    +4.08e-4, +9.57e-5, +1.37e-5 (120 .. 1920 panels; orders 2.1, 2.8) and the calibrated readout against
+    the spheres' within 2.0e-5, 1.8e-6, 1.3e-7 of the exact -0.235757.  Asserted: orders > 1.8, finest
+    within 3e-5, c within 1e-6 at the finest and falling."""
+    er, a, b = 3.0, 1.0, 2.0
+    ax1 = np.array([1.0, 0.8, 0.6])
+    ax2 = np.sqrt(ax1**2 + 1.5)
+    I = lambda ax: 2 * elliprf(*(ax**2))
+    exact = 8 * np.pi * EPS0 / ((I(ax1) - I(ax2)) / er + I(ax2))
+    exact_rest = 4 * np.pi * EPS0 / ((1 / a - 1 / b) / er + 1 / b)
+    err, dc = [], []
+    for n in (2, 4, 8):
+        p = _cat(sphere_patches(a, n, eps_behind=er, eps_front=er),
+                 sphere_patches(b, n, eps_behind=er, eps_front=1.0, electrode=None))
+        m = len(p.nodes) // 2
+        X = p.nodes.copy()
+        X[:m] *= ax1 / a
+        X[m:] *= ax2 / b
+        st = SurfaceSettings(h_max=2 / n, h_edge=10, h_body=10)
+        K, K0 = solve_patches(p, st, nodes=X).K[0, 0], solve_patches(p, st).K[0, 0]
+        err.append(K / exact - 1)
+        dc.append(K / K0 - exact / exact_rest)
+    assert np.all(_orders(err) > 1.8)
+    assert abs(err[-1]) < 3e-5
+    assert abs(dc[-1]) < 1e-6 and np.all(np.diff(np.abs(dc)) < 0)
 
 
 def test_sphere_in_dielectric_shell():
