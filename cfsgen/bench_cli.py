@@ -321,6 +321,10 @@ def bench_surface(
     mech_levels: Optional[str] = typer.Option(None, "--mech-levels", help="Instead: the scene's surface level at these mechanics levels, comma-separated (the last is the reference)."),
     h_sheet: Optional[str] = typer.Option(None, "--h-sheet", help="Panels at most this many times the gap to the nearest other sheet of the surface (a wall's other face) at refinement 0, or 'none' (default: the solver's, 2)."),
     mirrors: bool = typer.Option(False, "--mirrors", help="Instead: the scene's surface level over its example episode in order, with and without its mirror planes, alternated twice (time per frame, readouts' difference)."),
+    h_edge: Optional[float] = typer.Option(None, "--h-edge", help="Electrode-edge panel width (relative to the smallest electrode width) at every level, not refined with the other sizes (default: refined with them)."),
+    extrapolate: Optional[float] = typer.Option(None, "--extrapolate", help="Also extrapolate c from the last two levels at this order (observed, e.g. 1) and measure every level and flat set against it."),
+    flat: Optional[list[str]] = typer.Option(None, "--flat", metavar="H:SMALLEST:GROWTH", help="Flat-panel cross-check of the last frame and its rest state: panel set H:SMALLEST:GROWTH (m, as cfs-bench deformed's --panels); repeatable, a sequence."),
+    flat_axes: Optional[str] = typer.Option(None, "--flat-axes", help="Mirror planes the flat-panel solves may use, axes comma-separated (0 = x; the inflation keeps 0,1)."),
     json: str = typer.Option("bench-surface.json", "--json", help="Where to write the results."),
 ) -> None:
     """Surface boundary elements: readouts at a refinement sequence on the paper's example frames, their convergence and time per frame."""
@@ -348,6 +352,29 @@ def bench_surface(
         write_json(res, json)
         typer.echo(f"wrote {json}")
         return
+    if h_edge is not None and not (0 < h_edge < float("inf")):
+        fail(f"--h-edge: a positive number, got {h_edge!r}")
+    if extrapolate is not None and not (0 < extrapolate <= 4):
+        fail(f"--extrapolate: an order in (0, 4], got {extrapolate!r}")
+    if extrapolate is not None and len(ks) < 2:
+        fail("--extrapolate: needs at least two --levels")
+    flat_sets = None
+    if flat:
+        from cfsgen.bench.deformed import parse_panels
+
+        try:
+            flat_sets = [dict(zip(("h", "smallest", "growth"), parse_panels(p, "--flat"))) for p in flat]
+        except ValueError as err:
+            fail(str(err))
+    axes = ()
+    if flat_axes is not None:
+        from cfsgen.scenes import builtin_scene
+        from cfsgen.solvers.bem.symmetry import mirror_axes
+
+        axes = tuple(_ints("--flat-axes", flat_axes))
+        known = mirror_axes(builtin_scene(scene))
+        if any(a not in known for a in axes):
+            fail(f"--flat-axes {flat_axes!r}: the scene at rest is mirror-symmetric about axes {known} only")
     settings = None
     if h_sheet is not None:
         from cfsgen.solvers.bem.surface import SurfaceSettings
@@ -359,7 +386,8 @@ def bench_surface(
         if hs is not None and not (hs > 0 and hs < float("inf")):
             fail(f"--h-sheet: a positive number or 'none', got {h_sheet!r}")
         settings = SurfaceSettings(h_sheet=hs)
-    res = surface.run(scene, family, fr, levels=tuple(ks), settings=settings)
+    res = surface.run(scene, family, fr, levels=tuple(ks), settings=settings, h_edge=h_edge, extrapolate=extrapolate,
+                      flat=flat_sets, flat_axes=axes)
     typer.echo(surface.table(res))
     write_json(res, json)
     typer.echo(f"wrote {json}")

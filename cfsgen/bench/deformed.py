@@ -229,13 +229,13 @@ def format_table(res: dict) -> str:
     return "\n".join(out)
 
 
-def parse_panels(spec: str) -> tuple[float, float, float]:
-    """``"H:SMALLEST:GROWTH"`` (m) -> (h, smallest, growth); ValueError naming ``--panels`` and the bad entry."""
+def parse_panels(spec: str, option: str = "--panels") -> tuple[float, float, float]:
+    """``"H:SMALLEST:GROWTH"`` (m) -> (h, smallest, growth); ValueError naming ``option`` and the bad entry."""
     try:
         h, d, g = (float(v) for v in spec.split(":"))
         PanelSettings(h=h, smallest=d, growth=g)
     except ValueError as err:
-        raise ValueError(f"--panels {spec!r}: expected H:SMALLEST:GROWTH in m, e.g. 0.02:5e-4:2 ({err})") from None
+        raise ValueError(f"{option} {spec!r}: expected H:SMALLEST:GROWTH in m, e.g. 0.02:5e-4:2 ({err})") from None
     return h, d, g
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -64,8 +65,8 @@ def _episode(scene, family: str, frames: tuple[int, ...], load: dict | None = No
 
 def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, ...] | None = None,
         levels: tuple[int, ...] = (0, 1, 2), settings: SurfaceSettings | None = None,
-        flat: dict | None = None, flat_frame: int | None = None, flat_axes: tuple[int, ...] = (),
-        load: dict | None = None) -> dict:
+        flat: dict | list[dict] | None = None, flat_frame: int | None = None, flat_axes: tuple[int, ...] = (),
+        load: dict | None = None, h_edge: float | None = None, extrapolate: float | None = None) -> dict:
     """Readouts of the surface solver at a refinement sequence, on the paper's example frames.
 
     Parameters
@@ -76,11 +77,15 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
     levels : refinement levels k of ``settings.refined(k)`` (-0.5: ``surface-lean`` with the default settings).
     settings : base settings (default ``SurfaceSettings()``).
     flat : flat-panel cross-check, ``PanelSettings`` keyword arguments (``h``, ``smallest``,
-        ``growth``) of :mod:`cfsgen.solvers.bem.panels`, or None for none.
+        ``growth``) of :mod:`cfsgen.solvers.bem.panels`, a list of them (a sequence), or None for none.
     flat_frame : the frame of that cross-check (default: the last of ``frames``); its rest state too.
     flat_axes : mirror planes the flat-panel solve may use (``capacitances_bem``'s ``axes``; only for
         loads that keep them, e.g. a bend in the y-z plane: ``(0,)``).
     load : fields of the family's config to change (e.g. ``{"vx": 0.0, "vy": -4.0}``).
+    h_edge : the electrode-edge panel width (relative, as ``SurfaceSettings.h_edge``) at every level,
+        not refined with the other sizes: a sequence in the other sizes with the edges resolved.
+    extrapolate : also extrapolate c from the last two levels at this order p (c_N + (c_N - c_N-1) /
+        (2^p - 1), the order the caller has observed) and measure every level and flat set against it.
 
     Returns a JSON-able dict: per level the panel count, times (s), rest readouts and frame readouts
     (pF), calibrated readouts, and the convergence checks.
@@ -94,11 +99,13 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
            "pairs": [list(p) for p in scene.readout_pairs()], "mechanics_s": t_mech, "levels": []}
     for k in levels:
         st = settings.refined(k)
+        if h_edge is not None:
+            st = replace(st, h_edge=h_edge)
         t0 = time.perf_counter()
         solver = SurfaceSolver(scene, mech, st)
         t_build = time.perf_counter() - t0
         rest = solver.solve(None)
-        row = {"level": k, "preset": _preset(k) if default else "", "key": st.key(), "panels": solver.n_panels, "build_s": t_build,
+        row = {"level": k, "preset": _preset(k) if default and h_edge is None else "", "key": st.key(), "h_edge": st.h_edge, "panels": solver.n_panels, "build_s": t_build,
                "rest_pF": (rest.C * 1e12).tolist(), "rest_s": rest.timings, "frames": {}}
         for t in frames:
             r = solver.solve(U[t])
@@ -109,9 +116,37 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
         print(f"[bench surface] {scene_name} {family} level {k}: {solver.n_panels} panels, "
               f"{row['time_per_frame_s']:.2f} s per frame", file=sys.stderr, flush=True)
     _convergence(out)
-    if flat is not None:
+    if extrapolate is not None:
+        _extrapolation(out, extrapolate)
+    if isinstance(flat, dict):
         out["flat"] = _flat_check(scene, mech, U, flat, flat_frame or max(frames), out, tuple(flat_axes))
+    elif flat:
+        out["flat_sequence"] = []
+        for f in flat:
+            try:
+                out["flat_sequence"].append(_flat_check(scene, mech, U, f, flat_frame or max(frames), out, tuple(flat_axes)))
+            except ValueError as err:  # e.g. a frame that breaks a mirror plane asked for: keep the rest
+                out["flat_sequence"].append({"settings": f, "error": str(err)})
     return out
+
+
+def _extrapolation(out: dict, p: float) -> None:
+    """c extrapolated from the last two levels at order ``p``; every level's c against it."""
+    lv = out["levels"]
+    if len(lv) < 2:
+        raise ValueError("extrapolation needs at least two levels")
+    frames = out["frames"]
+    a, b = (np.array([row["frames"][t]["c"] for t in frames]) for row in lv[-2:])
+    c_inf = b + (b - a) / (2.0**p - 1.0)
+    largest = float(np.abs(c_inf).max())
+    out["extrapolated"] = {"order": p, "c": {t: c_inf[i].tolist() for i, t in enumerate(frames)}, "largest_abs_c": largest}
+    C_rest = np.array(lv[-1]["rest_pF"]) * 1e-12
+    dC = np.abs(c_inf).max(axis=0) * C_rest
+    per = np.maximum(PER_READOUT * dC, FLOOR) / C_rest
+    for row in lv:
+        d = np.abs(np.array([row["frames"][t]["c"] for t in frames]) - c_inf)
+        row["c_vs_extrapolated_of_largest"] = float(d.max() / largest)
+        row["c_vs_extrapolated_of_per_readout"] = float((d / per[None]).max())
 
 
 def _preset(k: float) -> str:
@@ -157,7 +192,12 @@ def _flat_check(scene, mech, U, flat: dict, t: int, out: dict, axes: tuple[int, 
     fin = out["levels"][-1]
     c_surf = np.array(fin["frames"][t]["c"])
     per_level = [float(np.abs(np.array(row["frames"][t]["c"]) - c_flat).max() / out["largest_abs_c"]) for row in out["levels"]]
-    return {"c_levels_vs_flat_of_largest": per_level,"settings": flat, "frame": t, "panels": rest.panels, "time_s": wall, "rest_pF": rest.C_pF.tolist(),
+    if "extrapolated" in out:
+        ex = out["extrapolated"]
+        extra = {"c_vs_extrapolated_of_largest": float(np.abs(np.array(ex["c"][t]) - c_flat).max() / ex["largest_abs_c"])}
+    else:
+        extra = {}
+    return {**extra, "c_levels_vs_flat_of_largest": per_level,"settings": flat, "frame": t, "panels": rest.panels, "time_s": wall, "rest_pF": rest.C_pF.tolist(),
             "C_pF": fr.C_pF.tolist(), "c": c_flat.tolist(),
             "rest_surface_vs_flat": float(np.max(np.abs(np.array(fin["rest_pF"]) / rest.C_pF - 1))),
             "c_surface_vs_flat_of_largest": float(np.abs(c_surf - c_flat).max() / out["largest_abs_c"])}
@@ -177,11 +217,20 @@ def table(result: dict) -> str:
                      f"{prev[0]} | {prev[1]} | {100 * row['c_vs_finest_of_largest']:.3f} % | {prev[2]} |")
     fin = r["levels"][-1]
     lines += ["", "rest readouts (pF) at the finest level: " + ", ".join(f"{c:.4f}" for c in fin["rest_pF"][:6]) + " ..."]
-    if "flat" in r:
-        f = r["flat"]
+    if "extrapolated" in r:
+        ex = r["extrapolated"]
+        lines.append(f"c extrapolated from the last two levels at order {ex['order']:g} (largest |c| {ex['largest_abs_c']:.4g}); "
+                     "each level against it: " + ", ".join(
+                         f"{row['level']:g}: {100 * row['c_vs_extrapolated_of_largest']:.3f} % ({row['c_vs_extrapolated_of_per_readout']:.2f} of per-readout)"
+                         for row in r["levels"]))
+    for f in ([r["flat"]] if "flat" in r else []) + r.get("flat_sequence", []):
+        if "error" in f:
+            lines.append(f"flat panels {f['settings']}: failed: {f['error']}")
+            continue
+        vs = (f", {100 * f['c_vs_extrapolated_of_largest']:.3f} % from the extrapolation" if "c_vs_extrapolated_of_largest" in f else "")
         lines.append(f"flat panels ({f['panels']} panels, {f['settings']}, frame {f['frame']}, {f['time_s']:.0f} s): rest "
                      f"differs from the finest surface level by up to {100 * f['rest_surface_vs_flat']:.2f} %, c by "
-                     f"{100 * f['c_surface_vs_flat_of_largest']:.3f} % of the largest |c| (per level: "
+                     f"{100 * f['c_surface_vs_flat_of_largest']:.3f} % of the largest |c|{vs} (per level: "
                      + ", ".join(f"{100 * e:.3f} %" for e in f["c_levels_vs_flat_of_largest"]) + ")")
     return "\n".join(lines)
 

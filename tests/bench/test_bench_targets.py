@@ -65,7 +65,9 @@ def test_bad_panels_exit_2_naming_the_option():
 
 
 @pytest.mark.parametrize("args, says", [(["--levels", "0,-2"], "--levels"), (["--levels", "0,surface-x8"], "--levels"), (["--mech-levels", "0,-1"], "--mech-levels"), (["--frames", "0,10"], "--frames"),
-                                        (["--scene", "finger"], "--scene")])
+                                        (["--scene", "finger"], "--scene"), (["--flat", "0.002:x:2"], "--flat"),
+                                        (["--flat", "0.002:0.004:2"], "--flat"), (["--flat-axes", "0,7"], "--flat-axes"),
+                                        (["--h-edge", "-1"], "--h-edge"), (["--extrapolate", "1", "--levels", "0"], "--extrapolate")])
 def test_surface_bench_refuses_bad_input_before_any_work(tmp_path, args, says):
     from typer.testing import CliRunner
 
@@ -75,3 +77,24 @@ def test_surface_bench_refuses_bad_input_before_any_work(tmp_path, args, says):
     assert res.exit_code == 2, res.output
     assert "cfs-bench: error:" in res.output and says in res.output
     assert list(tmp_path.iterdir()) == []
+
+
+def test_surface_extrapolation_recovers_a_sequence_of_known_order():
+    """``cfs-bench surface --extrapolate p``: levels whose c is c_inf + A 2^(-k p) give back c_inf (to
+    rounding), and each level's distance from it in % of the largest |c| and of the per-readout target."""
+    from cfsgen.bench.surface import _extrapolation
+
+    c_inf = np.array([[0.10, -0.25], [0.05, -0.12]])  # frames x readouts
+    A = np.array([[3e-3, -2e-3], [1e-3, 4e-3]])
+    p = 1.3
+    out = {"frames": [10, 20], "levels": [
+        {"level": k, "rest_pF": [0.5, 0.7], "frames": {t: {"c": (c_inf[i] + A[i] * 2.0 ** (-k * p)).tolist()}
+                                                       for i, t in enumerate((10, 20))}} for k in (0, 1, 2)]}
+    _extrapolation(out, p)
+    got = np.array([out["extrapolated"]["c"][t] for t in (10, 20)])
+    np.testing.assert_allclose(got, c_inf, rtol=0, atol=1e-15)
+    err = [row["c_vs_extrapolated_of_largest"] for row in out["levels"]]
+    np.testing.assert_allclose(err, [np.abs(A).max() * 2.0 ** (-k * p) / 0.25 for k in (0, 1, 2)], rtol=1e-12)
+    # per-readout target: 2 % of the readout's own largest |c| (the 0.1 fF floor is far below here)
+    per = 0.02 * np.abs(c_inf).max(axis=0)
+    assert out["levels"][0]["c_vs_extrapolated_of_per_readout"] == pytest.approx((np.abs(A) / per).max(), rel=1e-12)
