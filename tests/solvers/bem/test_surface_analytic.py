@@ -7,7 +7,6 @@ and patch sizes), or from successive differences where there is none.
 """
 
 import numpy as np
-import pytest
 from scipy.special import ellipk, elliprf
 
 from cfsgen.solvers.bem.surface import EPS0, SurfaceSettings, solve_patches
