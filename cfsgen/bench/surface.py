@@ -10,7 +10,9 @@ the episode's largest |c|, and the per-readout target of docs/scenes.md:
 2 % of the readout's own largest |Delta C| over the frames shown, or 0.1 fF,
 whichever is larger).  Optionally the flat-panel solver
 (:func:`cfsgen.solvers.bem.deformed.capacitances_bem`) at given panel
-settings cross-checks one frame.
+settings (one set, or a sequence) cross-checks one frame, and c
+extrapolated from the last two levels at an observed order is the
+reference every level and flat set is measured against.
 
 Use: ``python -m cfsgen.bench.surface arm bending`` (not wired into the
 command line), or ``run(...)`` and ``table(result)``.
