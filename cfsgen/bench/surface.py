@@ -143,12 +143,16 @@ def _extrapolation(out: dict, p: float) -> None:
     largest = float(np.abs(c_inf).max())
     out["extrapolated"] = {"order": p, "c": {t: c_inf[i].tolist() for i, t in enumerate(frames)}, "largest_abs_c": largest}
     C_rest = np.array(lv[-1]["rest_pF"]) * 1e-12
-    dC = np.abs(c_inf).max(axis=0) * C_rest
-    per = np.maximum(PER_READOUT * dC, FLOOR) / C_rest
+    per = _per_readout_target(np.abs(c_inf).max(axis=0) * C_rest, C_rest)
     for row in lv:
         d = np.abs(np.array([row["frames"][t]["c"] for t in frames]) - c_inf)
         row["c_vs_extrapolated_of_largest"] = float(d.max() / largest)
         row["c_vs_extrapolated_of_per_readout"] = float((d / per[None]).max())
+
+
+def _per_readout_target(dC: np.ndarray, C_rest: np.ndarray) -> np.ndarray:
+    """Each readout's target in c: 2 % of its largest |Delta C| (F), or 0.1 fF, over its rest value (F)."""
+    return np.maximum(PER_READOUT * dC, FLOOR) / C_rest
 
 
 def _preset(k: float) -> str:
@@ -166,7 +170,7 @@ def _convergence(out: dict) -> None:
     dC = np.max([np.abs(np.array(fin["frames"][t]["C_pF"]) * 1e-12 - C_rest) for t in out["frames"]], axis=0)
     c_all = np.array([fin["frames"][t]["c"] for t in out["frames"]])
     largest = float(np.abs(c_all).max())
-    per = np.maximum(PER_READOUT * dC, FLOOR) / C_rest  # per-readout target in c
+    per = _per_readout_target(dC, C_rest)
     out["largest_abs_c"] = largest
     for a, b in zip(lv[:-1], lv[1:]):
         d = np.array([np.abs(np.array(b["frames"][t]["c"]) - np.array(a["frames"][t]["c"])) for t in out["frames"]])
