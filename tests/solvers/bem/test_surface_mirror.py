@@ -144,3 +144,39 @@ def test_the_actuator_inflated_in_its_x_plane():
         r, f = mirrored.solve(u), full.solve(u)
         assert r.mirrors >= 1 and f.mirrors == 0
         assert _close(r.K, f.K) and np.abs(r.C - f.C).max() <= RTOL * np.abs(f.C).max()
+
+
+def test_a_patch_and_its_reversed_image_are_split_alike():
+    """A patch and its mirror image with the s parameter reversed take the same cuts.
+
+    The two patches are the actuator's 460 and 468 (11 x 6 mm, an electrode corner on each) with
+    electrode-edge panels 0.25 mm wide: a square piece needing both cuts used to be cut first across
+    whichever side its rounding made wider, and the two panel sets differed by one panel.
+    """
+    from cfsgen.solvers.bem.surface.panels import _split
+
+    L = (0.011, 0.006)
+    # their features as the patches give them (the image's 1 - c differs from 1 - 0.86... in the last bit)
+    c, c_image, t = 0.8636363636363636, 0.13636363636363638, 0.41666666666666674
+    feats = [(0, c, t, 1.0, "E", 3), (1, t, 0.0, c, "E", 3)]
+    image = [(0, c_image, t, 1.0, "E", 2), (1, t, c_image, 1.0, "E", 2)]
+    leaves, leaves_image = [], []
+    for f, out in ((feats, leaves), (image, leaves_image)):
+        _split((0.0, 1.0, 0.0, 1.0), L, f, 0.006, 0.00025, 0.016, 1.0, out)
+    reversed_back = sorted((round(1 - s1, 12), round(1 - s0, 12), round(t0, 12), round(t1, 12))
+                           for s0, s1, t0, t1 in leaves_image)
+    assert len(leaves) == len(leaves_image)
+    assert sorted(tuple(round(x, 12) for x in b) for b in leaves) == reversed_back
+
+
+def test_the_actuator_with_fine_electrode_edges_keeps_its_planes():
+    """Electrode-edge panels of 0.25 mm (the converged reference's) keep the actuator's x and z planes."""
+    from dataclasses import replace
+
+    from cfsgen.scenes import builtin_scene
+    from cfsgen.solvers.bem.surface import SurfaceSolver
+    from cfsgen.solvers.mechanics import Mechanics
+
+    sc = builtin_scene("actuator")
+    solver = SurfaceSolver(sc, Mechanics(sc), replace(SurfaceSettings(), h_edge=0.015625))
+    assert [m.axis for m in solver.system.mirrors] == [0, 2]

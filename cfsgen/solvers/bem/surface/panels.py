@@ -161,11 +161,21 @@ def _split(box, L, feats, h_max, h_edge, h_body, growth, out):
                     if w > max(h, growth * dist) * (1 + 1e-9):
                         need[d] = True
                         break
-            # split across the direction that is furthest over its bound first (one cut at a time keeps
-            # panels long along an edge)
-            if need[0] or need[1]:
-                d = 0 if need[0] and (not need[1] or (hi[0] - lo[0]) * L[0] >= (hi[1] - lo[1]) * L[1]) else 1
-                cut = (d, 0.5 * (lo[d] + hi[d]))
+            # split across the wider direction first (one cut at a time keeps panels long along an edge)
+            if need[0] and need[1]:
+                w0, w1 = (hi[0] - lo[0]) * L[0], (hi[1] - lo[1]) * L[1]
+                if abs(w0 - w1) <= 1e-9 * max(w0, w1):
+                    # A square piece that needs both cuts takes both at once.  Taking one first by the
+                    # rounding of w0 against w1 made a patch and its mirror image (its parameters
+                    # reversed) take different cuts, so that their panels were no mirror images.
+                    sc, tc = 0.5 * (s0 + s1), 0.5 * (t0 + t1)
+                    stack += [(s0, sc, t0, tc), (s0, sc, tc, t1), (sc, s1, t0, tc), (sc, s1, tc, t1)]
+                    continue
+                cut = (0 if w0 > w1 else 1, None)
+            elif need[0] or need[1]:
+                cut = (0 if need[0] else 1, None)
+            if cut is not None:
+                cut = (cut[0], 0.5 * (lo[cut[0]] + hi[cut[0]]))
         if cut is None:
             out.append((s0, s1, t0, t1))
             continue
