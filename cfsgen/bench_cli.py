@@ -323,6 +323,7 @@ def bench_surface(
     mirrors: bool = typer.Option(False, "--mirrors", help="Instead: the scene's surface level over its example episode in order, with and without its mirror planes, alternated twice (time per frame, readouts' difference)."),
     h_edge: Optional[float] = typer.Option(None, "--h-edge", help="Electrode-edge panel width (relative to the smallest electrode width) at every level, not refined with the other sizes (default: refined with them)."),
     extrapolate: Optional[float] = typer.Option(None, "--extrapolate", help="Also extrapolate c from the last two levels at this order (observed, e.g. 1) and measure every level and flat set against it."),
+    classwise_from: Optional[float] = typer.Option(None, "--classwise-from", help="Solve the levels from this refinement on one mirror class at a time, in single precision with GMRES (panel sets beyond a dense double matrix; default: none)."),
     flat: Optional[list[str]] = typer.Option(None, "--flat", metavar="H:SMALLEST:GROWTH", help="Flat-panel cross-check of the last frame and its rest state: panel set H:SMALLEST:GROWTH (m, as cfs-bench deformed's --panels); repeatable, a sequence."),
     flat_axes: Optional[str] = typer.Option(None, "--flat-axes", help="Mirror planes the flat-panel solves may use, axes comma-separated (0 = x; the inflation keeps 0,1)."),
     json: str = typer.Option("bench-surface.json", "--json", help="Where to write the results."),
@@ -358,6 +359,8 @@ def bench_surface(
         fail(f"--extrapolate: an order in (0, 4], got {extrapolate!r}")
     if extrapolate is not None and len(ks) < 2:
         fail("--extrapolate: needs at least two --levels")
+    if classwise_from is not None and not any(k >= classwise_from for k in ks):
+        fail(f"--classwise-from {classwise_from:g}: no level of --levels {levels!r} is at or above it")
     flat_sets = None
     if flat:
         from cfsgen.bench.deformed import parse_panels
@@ -387,7 +390,7 @@ def bench_surface(
             fail(f"--h-sheet: a positive number or 'none', got {h_sheet!r}")
         settings = SurfaceSettings(h_sheet=hs)
     res = surface.run(scene, family, fr, levels=tuple(ks), settings=settings, h_edge=h_edge, extrapolate=extrapolate,
-                      flat=flat_sets, flat_axes=axes)
+                      flat=flat_sets, flat_axes=axes, classwise_from=classwise_from)
     typer.echo(surface.table(res))
     write_json(res, json)
     typer.echo(f"wrote {json}")

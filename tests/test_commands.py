@@ -120,7 +120,7 @@ def test_the_finder_sees_each_kind(tmp_path):
     ("es-grid", ["--scene", "--levels", "--z", "--extent", "--out"]),
     ("anchors", []),
     ("surface", ["--scene", "--family", "--frames", "--levels", "--mech-levels", "--h-sheet", "--h-edge", "--extrapolate",
-                 "--flat", "--flat-axes", "--json"]),
+                 "--classwise-from", "--flat", "--flat-axes", "--json"]),
 ])
 def test_bench_help_lists_each_benchmarks_options(command, options):
     """``cfs-bench COMMAND --help`` lists the benchmark's own options (typer declares them), and runs nothing."""

@@ -68,7 +68,8 @@ def _episode(scene, family: str, frames: tuple[int, ...], load: dict | None = No
 def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, ...] | None = None,
         levels: tuple[int, ...] = (0, 1, 2), settings: SurfaceSettings | None = None,
         flat: dict | list[dict] | None = None, flat_frame: int | None = None, flat_axes: tuple[int, ...] = (),
-        load: dict | None = None, h_edge: float | None = None, extrapolate: float | None = None) -> dict:
+        load: dict | None = None, h_edge: float | None = None, extrapolate: float | None = None,
+        classwise_from: float | None = None) -> dict:
     """Readouts of the surface solver at a refinement sequence, on the paper's example frames.
 
     Parameters
@@ -88,6 +89,9 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
         not refined with the other sizes: a sequence in the other sizes with the edges resolved.
     extrapolate : also extrapolate c from the last two levels at this order p (c_N + (c_N - c_N-1) /
         (2^p - 1), the order the caller has observed) and measure every level and flat set against it.
+    classwise_from : levels k at or above this are solved one mirror class at a time with a single-precision
+        operator and GMRES (:mod:`cfsgen.solvers.bem.surface.classwise`: panel sets beyond a dense double
+        matrix; readouts within about 1e-8 of themselves of the dense solve's), the others as episodes do.
 
     Returns a JSON-able dict: per level the panel count, times (s), rest readouts and frame readouts
     (pF), calibrated readouts, and the convergence checks.
@@ -106,11 +110,13 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
         t0 = time.perf_counter()
         solver = SurfaceSolver(scene, mech, st)
         t_build = time.perf_counter() - t0
-        rest = solver.solve(None)
+        classwise = classwise_from is not None and k >= classwise_from
+        rest = _solve(solver, None, classwise)
         row = {"level": k, "preset": _preset(k) if default and h_edge is None else "", "key": st.key(), "h_edge": st.h_edge, "panels": solver.n_panels, "build_s": t_build,
-               "rest_pF": (rest.C * 1e12).tolist(), "rest_s": rest.timings, "frames": {}}
+               "solve": "classwise" if classwise else "dense", "rest_pF": (rest.C * 1e12).tolist(), "rest_s": rest.timings,
+               "frames": {}}
         for t in frames:
-            r = solver.solve(U[t])
+            r = _solve(solver, U[t], classwise)
             row["frames"][t] = {"C_pF": (r.C * 1e12).tolist(), "c": (r.C / rest.C - 1).tolist(), "timings": r.timings,
                                 "asymmetry": r.asymmetry}
         row["time_per_frame_s"] = float(np.mean([row["frames"][t]["timings"]["total"] for t in frames]))
@@ -130,6 +136,16 @@ def run(scene_name: str = "arm", family: str | None = None, frames: tuple[int, .
             except ValueError as err:  # e.g. a frame that breaks a mirror plane asked for: keep the rest
                 out["flat_sequence"].append({"settings": f, "error": str(err)})
     return out
+
+
+def _solve(solver, u, classwise: bool):
+    """``solver.solve(u)``, or (``classwise``) the same frame one mirror class at a time in single precision."""
+    if not classwise:
+        return solver.solve(u)
+    from cfsgen.solvers.bem.surface.classwise import solve_classwise
+
+    return solve_classwise(solver.system, solver.deformed_nodes(u), solver.pairs,
+                           log=lambda line: print(f"[bench surface]   {line}", file=sys.stderr, flush=True))
 
 
 def _extrapolation(out: dict, p: float) -> None:

@@ -67,7 +67,8 @@ def test_bad_panels_exit_2_naming_the_option():
 @pytest.mark.parametrize("args, says", [(["--levels", "0,-2"], "--levels"), (["--levels", "0,surface-x8"], "--levels"), (["--mech-levels", "0,-1"], "--mech-levels"), (["--frames", "0,10"], "--frames"),
                                         (["--scene", "finger"], "--scene"), (["--flat", "0.002:x:2"], "--flat"),
                                         (["--flat", "0.002:0.004:2"], "--flat"), (["--flat-axes", "0,7"], "--flat-axes"),
-                                        (["--h-edge", "-1"], "--h-edge"), (["--extrapolate", "1", "--levels", "0"], "--extrapolate")])
+                                        (["--h-edge", "-1"], "--h-edge"), (["--extrapolate", "1", "--levels", "0"], "--extrapolate"),
+                                        (["--classwise-from", "3", "--levels", "0,1"], "--classwise-from")])
 def test_surface_bench_refuses_bad_input_before_any_work(tmp_path, args, says):
     from typer.testing import CliRunner
 

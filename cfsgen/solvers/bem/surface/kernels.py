@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["assemble_rows", "near_trees", "panel_point", "panel_points_rows", "point_terms", "tree_size"]
+__all__ = ["assemble_rows", "near_trees", "panel_point", "panel_points_rows", "point_terms", "product_rows", "tree_size"]
 
 _MAX_STACK = 256
 # Rule choices compare a distance with a multiple of a size.  On regular panel grids the two are often
@@ -352,7 +352,7 @@ def _tree_near(j, xi, ni, nodes, box, kind, tbox, tc, tsize, tchild, tx, tw, gp,
 
 @numba.njit(cache=True, nogil=True)
 def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w, tbox, tc, tsize, tchild, tx, tw,
-                  gp, gw, dp, dw, far_ratio, far2_ratio, near_ratio, max_depth, mix, kappa, diag, d_row, self_on,
+                  gp, gw, dp, dw, far_ratio, far2_ratio, near_ratio, max_depth, mix, kappa, diag, d_row, self_on, row0,
                   first, stop, A, D):
     """Rows ``first:stop`` of S and D (module notes), or of the system made of them.
 
@@ -376,7 +376,8 @@ def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w
     d_row : (n,) row of ``D`` that keeps row i of the normal field, or -1 (not kept).
     self_on : whether point i lies on panel i (its Duffy self term and ``diag``); False for the mirror
         images of the points (:mod:`.mirror`), which lie on no panel of the fundamental domain.
-    A, D : (n_rows_total, n) and (rows kept, n) outputs; rows first:stop of A, and their kept rows of D.
+    row0 : row i is written to ``A[i - row0]`` (0: A holds every row; ``first``: A holds a block of rows).
+    A, D : (rows, n) and (rows kept, n) outputs; rows first:stop of A, and their kept rows of D.
 
     With ``mix`` all False and ``d_row = arange(n)`` the outputs are S and D themselves.
     """
@@ -444,14 +445,15 @@ def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w
                                           near_ratio, max_depth, buf, Pl, stack, depth, zero)
             S[0, j] = s_acc * INV_FOUR_PI
             Dr[0, j] = d_acc * INV_FOUR_PI
+        ia = i - row0
         if mix[i]:
             for j in range(n):
-                A[i, j] = -kappa[i] * Dr[0, j]
+                A[ia, j] = -kappa[i] * Dr[0, j]
             if self_on:
-                A[i, i] += diag[i]
+                A[ia, i] += diag[i]
         else:
             for j in range(n):
-                A[i, j] = S[0, j]
+                A[ia, j] = S[0, j]
         if d_row[i] >= 0:
             for j in range(n):
                 D[d_row[i], j] = Dr[0, j]
@@ -468,3 +470,33 @@ def panel_points_rows(nodes, box, kind, uv, first, stop, x, J):
             panel_point(nodes[j], box[j], kind[j], uv[k, 0], uv[k, 1], buf)
             x[j, k, 0], x[j, k, 1], x[j, k, 2] = buf[0], buf[1], buf[2]
             J[j, k, 0], J[j, k, 1], J[j, k, 2] = buf[3], buf[4], buf[5]
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def product_rows(M, X, first, stop, out):
+    """Rows ``first:stop`` of ``M @ X`` in double precision, whatever ``M``'s storage (float32 or float64).
+
+    M (n, m), X (m, k) float64, out (n, k).  Each entry of M is read once and widened to double before
+    it is multiplied, so a single-precision M costs its own memory traffic only, and the product is
+    that of M's stored values to double rounding.  (fastmath lets each row's sum be vectorised: a
+    row's order of summation is fixed by the compiled loop, not by the thread count.)
+    """
+    k = X.shape[1]
+    m = M.shape[1]
+    if k == 1:
+        for i in range(first, stop):
+            acc = 0.0
+            for j in range(m):
+                acc += np.float64(M[i, j]) * X[j, 0]
+            out[i, 0] = acc
+        return
+    acc_k = np.empty(k)
+    for i in range(first, stop):
+        for c in range(k):
+            acc_k[c] = 0.0
+        for j in range(m):
+            a = np.float64(M[i, j])
+            for c in range(k):
+                acc_k[c] += a * X[j, c]
+        for c in range(k):
+            out[i, c] = acc_k[c]

@@ -379,7 +379,7 @@ class SurfaceSystem:
         return (g["centre"], g["normal"], g["nodes"], self.panels.box, self.panels.kind, g["centre"], g["diam"],
                 g["farthest"], g["far_x"], g["far_w"], g["tbox"], g["tc"], g["tsize"], g["tchild"], g["tx"], g["tw"],
                 gp, gw, dp, dw, float(st.far_ratio), float(st.far2_ratio) if st.far2_ratio is not None else np.inf,
-                float(st.near_ratio), int(st.max_depth), mix, self.kappa, self.b_self, d_row.astype(np.int64), True)
+                float(st.near_ratio), int(st.max_depth), mix, self.kappa, self.b_self, d_row.astype(np.int64), True, 0)
 
     def assemble(self, g: dict) -> tuple[np.ndarray, np.ndarray]:
         """S and D (numba, row ranges on threads) for geometry ``g``."""
@@ -478,7 +478,7 @@ class SurfaceSystem:
         for k in range(G.order):
             args[0] = np.ascontiguousarray(G.apply(k, g["centre"]))
             args[1] = np.ascontiguousarray(G.apply(k, g["normal"], vector=True))
-            args[-1] = k == 0
+            args[-2] = k == 0  # self_on
             cellwise.fill(assemble_rows, tuple(args), nf, (A[k], D[k]))
         t2 = time.perf_counter()
         b = G.split(self.rhs)
