@@ -16,7 +16,11 @@ import numpy as np
 import pytest
 
 from cfsgen.solvers.bem.surface import SurfaceSettings, SurfaceSystem
-from cfsgen.solvers.bem.surface.classwise import block_jacobi, class_system, solve_classwise
+from cfsgen.solvers.bem.surface.classwise import (
+    block_jacobi,
+    class_system,
+    solve_classwise,
+)
 from cfsgen.solvers.bem.surface.kernels import assemble_rows, product_rows
 from cfsgen.solvers.bem.surface.mirror import group
 from cfsgen.solvers.bem.surface.patches import box_patches

@@ -28,6 +28,7 @@ instead (:class:`.solve.KeptFactor`).
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -39,7 +40,7 @@ from cfsgen.solvers.bem.surface.mirror import group
 from cfsgen.solvers.bem.surface.solve import EPS0
 from cfsgen.solvers.core import cellwise
 
-__all__ = ["class_system", "block_jacobi", "solve_classwise"]
+__all__ = ["block_jacobi", "class_system", "solve_classwise"]
 
 ROWS_PER_BLOCK = 1024  # rows assembled in double precision at a time (n_f * 8 kB each)
 
@@ -70,8 +71,8 @@ def class_system(half, G, g: dict, c: int, dtype=np.float32, rows: int = ROWS_PE
             args[27], args[29] = local, r0
             A_blk = np.empty((r1 - r0, nf))
             D_blk = np.empty((int(kept.sum()), nf))
-            blk_args = tuple(args)
-            cellwise.run(lambda a, b: assemble_rows(*blk_args, r0 + a, r0 + b, A_blk, D_blk), r1 - r0)
+            cellwise.run(lambda a, b, blk=tuple(args), r0=r0, A_blk=A_blk, D_blk=D_blk:
+                         assemble_rows(*blk, r0 + a, r0 + b, A_blk, D_blk), r1 - r0)
             M[r0:r1] += (chi * A_blk).astype(dtype)
             D[d_row[r0:r1][kept]] += (chi * D_blk).astype(dtype)
     return M, D
@@ -96,7 +97,7 @@ def block_jacobi(M: np.ndarray, patch: np.ndarray, block: int = 2000) -> spla.Li
     if n - cuts[-1] < block // 2 and len(cuts) > 1:  # a short tail joins the block before it
         cuts.pop()
     cuts.append(n)
-    parts = [(a, b, sla.lu_factor(M[a:b, a:b].astype(np.float64), check_finite=False)) for a, b in zip(cuts[:-1], cuts[1:])]
+    parts = [(a, b, sla.lu_factor(M[a:b, a:b].astype(np.float64), check_finite=False)) for a, b in itertools.pairwise(cuts)]
 
     def apply(r):
         r = np.asarray(r, float).reshape(n, -1)
@@ -165,8 +166,12 @@ def solve_classwise(system, patch_nodes: np.ndarray | None = None, pairs=None, d
                 x[c][:, e] = same[0] * same[1]
                 continue
             count = [0]
-            xe, info = spla.gmres(A, b[c][:, e], rtol=rtol, atol=0.0, restart=200, maxiter=5, M=P,
-                                  callback=lambda _: count.__setitem__(0, count[0] + 1), callback_type="pr_norm")
+
+            def step(_, count=count):
+                count[0] += 1
+
+            xe, info = spla.gmres(A, b[c][:, e], rtol=rtol, atol=0.0, restart=200, maxiter=5, M=P, callback=step,
+                                  callback_type="pr_norm")
             res = np.linalg.norm(b[c][:, e] - A @ xe) / np.linalg.norm(b[c][:, e])
             if info != 0 and res > 10 * rtol:
                 raise RuntimeError(f"GMRES did not converge in class {c}, excitation {e}: residual {res:.2e} of the "
