@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from itertools import product
 from typing import Callable
 
 import numpy as np
@@ -35,7 +34,7 @@ from cfsgen.solvers.bem.panels import Panels, PanelSettings, build_panels
 from cfsgen.solvers.bem.fold import QUAD, folded_system, quad_rows
 from cfsgen.solvers.bem.rectangle import FAR
 from cfsgen.solvers.bem.solver import BemResult, maxwell_matrix
-from cfsgen.solvers.bem.symmetry import mirror_axes, panel_symmetry
+from cfsgen.solvers.bem.symmetry import characters, mirror_axes, panel_symmetry
 
 log = logging.getLogger(__name__)
 
@@ -121,7 +120,7 @@ def _check_symmetric(qp: QuadPanels, sym, axes, centre, tol: float) -> None:
     """Raise ValueError unless the deformed panels map onto each other under the mirrors."""
     cen = qp.centroids
     F = sym.fundamental
-    for g, which in enumerate(product((0, 1), repeat=len(axes))):  # the order of panel_symmetry's elements
+    for g, which in enumerate(characters(len(axes))[0]):  # the group's elements, in panel_symmetry's order
         img = cen[F].copy()
         for flag, a in zip(which, axes):
             if flag:
