@@ -77,10 +77,11 @@ class SurfaceSettings:
     h_max: float = 1.5  # measured on the arm at rest (BENCHMARKS.md, "Surface boundary elements"): 3.0
     h_edge: float = 0.25  # read layer 2 1.2 % low against the finest level, 1.5 0.8 % for 15 % more panels
     h_body: float = 1.0
-    # Our choice, measured on the actuator's 3 mm walls (BENCHMARKS.md, "Surface boundary elements",
-    # the actuator): panels up to two wall thicknesses wide at `surface` read c within the 0.5 % target
-    # of the finest set, without the bound three times further off; no effect where the other sheet is
-    # further than h_max / h_sheet (the arms, 100 mm across: the same panels)
+    # Our choice, measured on the actuator's 3 mm walls (BENCHMARKS.md, "Surface boundary elements", the
+    # actuator, and "The actuator's reference at 100k panels"): panels up to two wall thicknesses wide
+    # bring `surface`'s c about three times closer to the converged solution than no bound, the nearest
+    # to it of the settings that cost no more; no effect where the other sheet is further than
+    # h_max / h_sheet (the arms, 100 mm across: the same panels)
     h_sheet: float | None = 2.0
     growth: float = 1.0
     edge_weights: bool = True
