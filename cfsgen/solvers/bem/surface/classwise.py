@@ -118,7 +118,8 @@ def solve_classwise(system, patch_nodes: np.ndarray | None = None, pairs=None, d
     system : the full :class:`.solve.SurfaceSystem` (its mirror planes found, or none).
     patch_nodes : deformed patch nodes (n_patches, 9, 3), m, or None (the reference).
     pairs : the scene's readout pairs (the ``C`` of the result).
-    dtype : storage of each class's matrix (float32: a quarter of :meth:`solve`'s memory per class).
+    dtype : storage of each class's matrix (float32: 4 n_f^2 bytes, where :meth:`.solve.SurfaceSystem.solve`
+        holds 8 |G| n_f^2).
     rtol : GMRES stops when every excitation's residual is below this fraction of its right-hand side.
     block : rows per diagonal block of the preconditioner (:func:`block_jacobi`).
     log : called with a line per class (unknowns, seconds, iterations), or None.
