@@ -441,8 +441,24 @@ def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w
                 else:
                     s_acc, d_acc = S[0, j], Dr[0, j]
             else:
-                s_acc, d_acc = _tree_near(j, xi, ni, nodes, box, kind, tbox, tc, tsize, tchild, tx, tw, gp, gw,
-                                          near_ratio, max_depth, buf, Pl, stack, depth, zero)
+                # _tree_near's first test, inline: most points within far_ratio diameters are far enough from
+                # the whole panel for its root piece, and the call alone cost about a sixth of the assembly.
+                # The same expressions in the same order: the same sums, bit for bit.
+                dr = np.sqrt((xi[0] - tc[j, 0, 0]) ** 2 + (xi[1] - tc[j, 0, 1]) ** 2 + (xi[2] - tc[j, 0, 2]) ** 2)
+                if dr > near_ratio * tsize[j, 0] * _TIE or max_depth <= 0:
+                    s_acc = 0.0
+                    d_acc = 0.0
+                    for g in range(gw.size):
+                        r0 = xi[0] - tx[j, 0, g, 0]
+                        r1 = xi[1] - tx[j, 0, g, 1]
+                        r2 = xi[2] - tx[j, 0, g, 2]
+                        r2s = r0 * r0 + r1 * r1 + r2 * r2
+                        r = np.sqrt(r2s)
+                        s_acc += tw[j, 0, g] / r
+                        d_acc += tw[j, 0, g] * (r0 * ni[0] + r1 * ni[1] + r2 * ni[2]) / (r2s * r)
+                else:
+                    s_acc, d_acc = _tree_near(j, xi, ni, nodes, box, kind, tbox, tc, tsize, tchild, tx, tw, gp, gw,
+                                              near_ratio, max_depth, buf, Pl, stack, depth, zero)
             S[0, j] = s_acc * INV_FOUR_PI
             Dr[0, j] = d_acc * INV_FOUR_PI
         ia = i - row0
