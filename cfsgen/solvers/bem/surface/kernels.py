@@ -442,8 +442,9 @@ def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w
                     s_acc, d_acc = S[0, j], Dr[0, j]
             else:
                 # _tree_near's first test, inline: most points within far_ratio diameters are far enough from
-                # the whole panel for its root piece, and the call alone cost about a sixth of the assembly.
-                # The same expressions in the same order: the same sums, bit for bit.
+                # the whole panel for its root piece, and the call itself was a large part of the assembly
+                # (BENCHMARKS.md, "The near tree's root test inline").  The same expressions in the same order:
+                # the same sums, bit for bit.
                 dr = np.sqrt((xi[0] - tc[j, 0, 0]) ** 2 + (xi[1] - tc[j, 0, 1]) ** 2 + (xi[2] - tc[j, 0, 2]) ** 2)
                 if dr > near_ratio * tsize[j, 0] * _TIE or max_depth <= 0:
                     s_acc = 0.0
