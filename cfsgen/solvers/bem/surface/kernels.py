@@ -306,6 +306,21 @@ def point_terms(x0, x1, x2, n0, n1, n2, px, py, pz, pw, s_out, d_out):
         d_out[k] = t * (r0 * n0 + r1 * n1 + r2 * n2) * (inv * inv)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _piece_terms(j, k, xi, ni, tx, tw, s_acc, d_acc):
+    # (S, D) sums s_acc, d_acc with the near rule's points of piece k of panel j's tree added, seen from
+    # point xi (normal ni); added one point at a time onto the running sums, as the tree walk sums them
+    for g in range(tw.shape[2]):
+        r0 = xi[0] - tx[j, k, g, 0]
+        r1 = xi[1] - tx[j, k, g, 1]
+        r2 = xi[2] - tx[j, k, g, 2]
+        r2s = r0 * r0 + r1 * r1 + r2 * r2
+        r = np.sqrt(r2s)
+        s_acc += tw[j, k, g] / r
+        d_acc += tw[j, k, g] * (r0 * ni[0] + r1 * ni[1] + r2 * ni[2]) / (r2s * r)
+    return s_acc, d_acc
+
+
 @numba.njit(cache=True, nogil=True)
 def _tree_near(j, xi, ni, nodes, box, kind, tbox, tc, tsize, tchild, tx, tw, gp, gw, ratio, max_depth, buf, Pl,
                stack, depth, zero):
@@ -322,14 +337,7 @@ def _tree_near(j, xi, ni, nodes, box, kind, tbox, tc, tsize, tchild, tx, tw, gp,
         dk = depth[top]
         dist = np.sqrt((xi[0] - tc[j, k, 0]) ** 2 + (xi[1] - tc[j, k, 1]) ** 2 + (xi[2] - tc[j, k, 2]) ** 2)
         if dist > ratio * tsize[j, k] * _TIE or dk >= max_depth:
-            for g in range(gw.size):
-                r0 = xi[0] - tx[j, k, g, 0]
-                r1 = xi[1] - tx[j, k, g, 1]
-                r2 = xi[2] - tx[j, k, g, 2]
-                r2s = r0 * r0 + r1 * r1 + r2 * r2
-                r = np.sqrt(r2s)
-                s_acc += tw[j, k, g] / r
-                d_acc += tw[j, k, g] * (r0 * ni[0] + r1 * ni[1] + r2 * ni[2]) / (r2s * r)
+            s_acc, d_acc = _piece_terms(j, k, xi, ni, tx, tw, s_acc, d_acc)
             continue
         if tchild[j, k, 0] >= 0 and top + 4 <= stack.size:
             for a in range(4):
@@ -447,16 +455,7 @@ def assemble_rows(xc, nc, nodes, box, kind, centre, diam, farthest, far_x, far_w
                 # the same sums, bit for bit.
                 dr = np.sqrt((xi[0] - tc[j, 0, 0]) ** 2 + (xi[1] - tc[j, 0, 1]) ** 2 + (xi[2] - tc[j, 0, 2]) ** 2)
                 if dr > near_ratio * tsize[j, 0] * _TIE or max_depth <= 0:
-                    s_acc = 0.0
-                    d_acc = 0.0
-                    for g in range(gw.size):
-                        r0 = xi[0] - tx[j, 0, g, 0]
-                        r1 = xi[1] - tx[j, 0, g, 1]
-                        r2 = xi[2] - tx[j, 0, g, 2]
-                        r2s = r0 * r0 + r1 * r1 + r2 * r2
-                        r = np.sqrt(r2s)
-                        s_acc += tw[j, 0, g] / r
-                        d_acc += tw[j, 0, g] * (r0 * ni[0] + r1 * ni[1] + r2 * ni[2]) / (r2s * r)
+                    s_acc, d_acc = _piece_terms(j, 0, xi, ni, tx, tw, 0.0, 0.0)
                 else:
                     s_acc, d_acc = _tree_near(j, xi, ni, nodes, box, kind, tbox, tc, tsize, tchild, tx, tw, gp, gw,
                                               near_ratio, max_depth, buf, Pl, stack, depth, zero)

@@ -171,11 +171,11 @@ def _split(box, L, feats, h_max, h_edge, h_body, growth, out):
                     sc, tc = 0.5 * (s0 + s1), 0.5 * (t0 + t1)
                     stack += [(s0, sc, t0, tc), (s0, sc, tc, t1), (sc, s1, t0, tc), (sc, s1, tc, t1)]
                     continue
-                cut = (0 if w0 > w1 else 1, None)
+                d = 0 if w0 > w1 else 1
+                cut = (d, 0.5 * (lo[d] + hi[d]))
             elif need[0] or need[1]:
-                cut = (0 if need[0] else 1, None)
-            if cut is not None:
-                cut = (cut[0], 0.5 * (lo[cut[0]] + hi[cut[0]]))
+                d = 0 if need[0] else 1
+                cut = (d, 0.5 * (lo[d] + hi[d]))
         if cut is None:
             out.append((s0, s1, t0, t1))
             continue
